@@ -1,0 +1,107 @@
+"""Sinusoidal voltage gaits (Eq. 14) and their EPHE parameter vector (Eq. 15)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Gait:
+    """Voltage gait of Eq. 14, E_j(t) = e_j sin(2π(f t + Ψ_j)), Ψ_1 = 0.
+
+    Attributes:
+      amplitude: e_j, V, shape (..., NoA).
+      phase: Ψ_j in cycles (fraction of a period), shape (..., NoA); Ψ_1 is ignored (taken as 0).
+      frequency: f, Hz, shape (...).
+    Leading axes are batch axes (vmapped outside the physics).
+    """
+
+    amplitude: Any
+    phase: Any
+    frequency: Any
+
+    @property
+    def noa(self) -> int:
+        return int(np.shape(self.amplitude)[-1])
+
+
+def make_gait(amplitude, phase, frequency) -> Gait:
+    """Build and check a concrete gait; ``phase`` may have NoA or NoA−1 entries (Ψ_2..Ψ_NoA)."""
+    amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float))
+    phase = np.atleast_1d(np.asarray(phase, dtype=float))
+    noa = amplitude.shape[-1]
+    if phase.shape[-1] == noa - 1:
+        phase = np.concatenate([np.zeros(phase.shape[:-1] + (1,)), phase], axis=-1)
+    if phase.shape[-1] != noa:
+        raise ValueError(f"phase must have NoA={noa} or NoA-1={noa - 1} entries, got {phase.shape[-1]}")
+    frequency = np.asarray(frequency, dtype=float)
+    for name, v in (("amplitude", amplitude), ("phase", phase), ("frequency", frequency)):
+        if not np.all(np.isfinite(v)):
+            raise ValueError(f"gait {name} must be finite, got {v.tolist()!r}")
+    if np.any(frequency <= 0):
+        raise ValueError(f"gait frequency must be > 0 Hz, got {frequency.tolist()!r}")
+    return Gait(amplitude=amplitude, phase=phase, frequency=frequency)
+
+
+def voltage_coefficients(gait: Gait):
+    """Per-actuator (a_j, b_j) with E_j(t) = a_j sin(2πft) + b_j cos(2πft) (Eq. 14 expanded).
+
+    Expanding once per rollout keeps one sin/cos pair per time instead of one per actuator.
+    Returns two tuples of NoA scalars.
+    """
+    noa = gait.noa
+    a, b = [], []
+    for j in range(noa):
+        e = gait.amplitude[..., j]
+        if j == 0:  # Ψ_1 = 0 by Eq. 14
+            a.append(e)
+            b.append(jnp.zeros_like(e))
+        else:
+            psi = 2.0 * math.pi * gait.phase[..., j]
+            a.append(e * jnp.cos(psi))
+            b.append(e * jnp.sin(psi))
+    return tuple(a), tuple(b)
+
+
+def voltages(gait: Gait, t) -> Any:
+    """E_j(t) of Eq. 14, shape (..., NoA) (for plotting and diagnostics; not the hot path)."""
+    t = jnp.asarray(t)[..., None]
+    phase = jnp.asarray(gait.phase).at[..., 0].set(0.0)  # Ψ_1 = 0 (Eq. 14)
+    frequency = jnp.asarray(gait.frequency)[..., None]
+    return jnp.asarray(gait.amplitude) * jnp.sin(2.0 * math.pi * (frequency * t + phase))
+
+
+def gait_to_vector(gait: Gait) -> Any:
+    """γ = [e_1, Ψ_2, e_2, …, Ψ_NoA, e_NoA, f] of Eq. 15, shape (..., 2·NoA)."""
+    parts = [gait.amplitude[..., :1]]
+    for j in range(1, gait.noa):
+        parts += [gait.phase[..., j : j + 1], gait.amplitude[..., j : j + 1]]
+    parts.append(jnp.asarray(gait.frequency)[..., None])
+    return jnp.concatenate(parts, axis=-1)
+
+
+def vector_to_gait(gamma) -> Gait:
+    """Inverse of :func:`gait_to_vector`; ``gamma`` has shape (..., 2·NoA)."""
+    gamma = jnp.asarray(gamma)
+    dim = gamma.shape[-1]
+    if dim % 2:
+        raise ValueError(f"a gait vector has 2·NoA entries, got {dim}")
+    noa = dim // 2
+    amplitude = jnp.stack([gamma[..., 0]] + [gamma[..., 2 * j] for j in range(1, noa)], axis=-1)
+    phase = jnp.stack(
+        [jnp.zeros_like(gamma[..., 0])] + [gamma[..., 2 * j - 1] for j in range(1, noa)], axis=-1
+    )
+    return Gait(amplitude=amplitude, phase=phase, frequency=gamma[..., -1])
+
+
+def travelling_wave_gait(noa: int, amplitude: float = 3.0, frequency: float = 2.0, waves_per_segment: float = 0.25) -> Gait:
+    """A reasonable hand-made gait: equal amplitudes, phase lag ``waves_per_segment`` per joint."""
+    phase = -waves_per_segment * np.arange(noa)
+    return make_gait(np.full(noa, amplitude), phase % 1.0, frequency)

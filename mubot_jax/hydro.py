@@ -1,0 +1,96 @@
+"""Hydrodynamic forces on one link, in the link frame at its anterior point (docs/model.md §3).
+
+Link frame: e (unit, along the link toward the tail), n = ẑ × e (lateral), origin p at the
+anterior joint.  A link's spatial velocity is V = (ω, u, v): angular rate, and the velocity of p
+along e and n.  The lateral velocity of the body slice at distance s ∈ [0, L] is w(s) = v + s ω.
+Wrenches are (τ_p, f_e, f_n): torque about p (about ẑ) and force components along e, n.
+
+* Added mass (C_a, Eq. 5–6): not here.  The fluid momentum ∫ m̄ w n ds of the added-mass volume is
+  carried as an added inertia in :func:`mubot_jax.model.link_constants` and its velocity-product
+  (Kirchhoff) terms appear in the bias force of :mod:`mubot_jax.dynamics`, so the acceleration
+  terms of Eq. 5 are implicit in the solve — never lagged.  :func:`added_mass_wrench` rebuilds the
+  wrench for diagnostics.
+* Boundary pressure (C_p, Eq. 5): along e only, through the axis, hence no torque about p.
+* Friction (C_f, Eq. 7): along e.
+* Drag (C_d, Eq. 7): along n, integrated over s by Gauss–Legendre quadrature.
+
+All functions are written for scalars (one link of one swimmer) and broadcast.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+
+def pressure_force(coef, length, omega, v):
+    """Boundary pressure force along e, Eq. 5 first row's C_p term.
+
+    f_e = C_p · ½ m̄ (w(0)² − w(L)²),  ``coef`` = ½ C_p m̄ (kg/m).
+
+    With e pointing to the tail, a posterior end that sweeps faster than the anterior one
+    (w(L)² > w(0)²) gives f_e < 0: a forward (head-ward) thrust.  This is the mechanism that
+    makes the caudal fin the main thruster in HM-3/HM-4 (Sec. III-B).
+    """
+    w_l = v + length * omega
+    return coef * (v * v - w_l * w_l)
+
+
+def friction_force(coef, u):
+    """Longitudinal skin friction, Eq. 7 first row: f_e = −½ ρ_f C_f P L |u| u  (``coef`` = ½ρC_fPL)."""
+    return -coef * jnp.abs(u) * u
+
+
+def drag_wrench(coef, quad_s, quad_w, omega, v):
+    """Lateral drag, Eq. 7 second and sixth rows, by Gauss–Legendre quadrature on s ∈ [0, L].
+
+    f_n = −½ ρ_f C_d h ∫ |w| w ds,   τ_p = −½ ρ_f C_d h ∫ |w| w s ds,   w(s) = v + s ω.
+    ``coef`` = ½ ρ_f C_d h; ``quad_s``, ``quad_w`` are tuples of nodes and weights (m).
+    Returns (τ_p, f_n).
+    """
+    force = 0.0
+    torque = 0.0
+    for s, weight in zip(quad_s, quad_w):
+        w = v + s * omega
+        g = weight * jnp.abs(w) * w
+        force = force + g
+        torque = torque + s * g
+    return -coef * torque, -coef * force
+
+
+def drag_wrench_exact(coef, length, omega, v):
+    """Closed form of :func:`drag_wrench` (reference for the quadrature-order test; float64).
+
+    With w linear in s, ∫|w|w ds and ∫|w|w s ds have antiderivatives in |w|³ and |w|³w; the
+    small-ω limit is handled by a series so the expression is finite everywhere.
+    """
+    w0, wl = v, v + length * omega
+    small = jnp.abs(omega * length) < 1e-6 * (jnp.abs(v) + 1e-30)
+    om = jnp.where(small, 1.0, omega)
+    # ∫_0^L |w| w ds = (|wl|³ − |w0|³) / (3 ω)
+    f_int = (jnp.abs(wl) ** 3 - jnp.abs(w0) ** 3) / (3.0 * om)
+    # ∫_0^L |w| w s ds with s = (w − v)/ω:  (1/ω²) ∫ (|w|w² − v|w|w) dw
+    #   ∫|w| w² dw = |w|⁴ sign(w)... = w³|w|/4 ;  ∫|w| w dw = |w|³/3
+    t_int = ((wl**3 * jnp.abs(wl) - w0**3 * jnp.abs(w0)) / 4.0 - v * (jnp.abs(wl) ** 3 - jnp.abs(w0) ** 3) / 3.0) / om**2
+    f_small = jnp.abs(v) * v * length + jnp.abs(v) * omega * length**2  # first order in ω
+    t_small = jnp.abs(v) * v * length**2 / 2.0 + 2.0 * jnp.abs(v) * omega * length**3 / 3.0
+    return -coef * jnp.where(small, t_small, t_int), -coef * jnp.where(small, f_small, f_int)
+
+
+def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_e, a_n):
+    """Reactive added-mass wrench on a link (diagnostics): −(M_a A + V ×* M_a V).
+
+    M_a = m̄ [[L³/3, 0, L²/2], [0, 0, 0], [L²/2, 0, L]] in (ω, e, n) at p; A = (α, a_e, a_n) is the
+    link's spatial acceleration in its frame.  Evaluated, this is the C_p = 0 part of Eq. 5 derived
+    from the rate of change of the added-mass volume's momentum and angular momentum about p:
+      f_e = +m̄(L v ω + ½ L² ω²),  f_n = −m̄(L v̇ + ½ L² ω̇),
+      τ_p = −m̄(½ L² v̇ + ⅓ L³ ω̇) − u m̄ (L v + ½ L² ω).
+    Returns (τ_p, f_e, f_n).
+    """
+    h_w = added_w * omega + added_wy * v
+    h_n = added_wy * omega + added_y * v
+    # V ×* h for h = (h_w, 0, h_n):  (u h_n, −ω h_n, 0)
+    tau = -(added_w * alpha + added_wy * a_n + u * h_n)
+    f_e = omega * h_n
+    f_n = -(added_wy * alpha + added_y * a_n)
+    del a_e  # no longitudinal added mass in slender-body theory
+    return tau, f_e, f_n

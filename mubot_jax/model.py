@@ -1,0 +1,352 @@
+"""The static description of one μBot and its fluid: geometry, inertia, springs, actuators, fluid.
+
+Everything here is fixed during a swim.  The evolving quantities live in :mod:`mubot_jax.state`.
+
+Units: SI throughout (m, kg, s, N, V, A, Ω) unless a name says otherwise (``*_nmm`` = N·mm).
+
+Link numbering (see ``docs/model.md``)::
+
+    link 0            head segment                (segment geometry)
+    links 1..NoA-1    body segments               (segment geometry)
+    link NoA          peduncle segment            (segment geometry)
+    link NoA+1        caudal fin                  (rigid plate)
+    joint j, j=1..NoA+1, connects link j-1 (anterior) to link j (posterior).
+    joints 1..NoA are actuated (Eq. 1) with a parallel spring; joint NoA+1 (fin) is a passive spring.
+
+A :class:`Model` is an immutable pytree: ``noa`` and ``n_quad`` are static (they set array shapes
+and the unrolled link loop); every other field is a differentiable leaf, so ``jax.grad`` w.r.t.
+``ca``, ``cp``, ``stiffness`` or ``resistance`` works and models can be vmapped over a grid.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+# --- Paper constants (Sec. II-A, Table I, Sec. III) --------------------------------------------
+SEGMENT_DEPTH = 13.7e-3  # m, nominal body depth h (Sec. II-A)
+SEGMENT_WIDTH = 7.0e-3  # m, nominal body width (Sec. II-A)
+FIN_THICKNESS = 0.97e-3  # m, caudal-fin plate thickness (Sec. II-A)
+TORQUE_CONSTANT = 1.26e-3  # N·m/A  (k_T = 1.26 N·mm/A, Eq. 1)
+BACK_EMF_CONSTANT = 1.26e-3  # V·s  (k_EMF = 1.26 mV·s, Eq. 1)
+FIN_STIFFNESS_RATIO = 5.0  # Γ(N+1) of Eq. 12
+
+# --- Values the paper does not give: named, and argued in docs/parameters.md ------------------
+WATER_DENSITY = 1000.0  # kg/m³; the paper's "1.0 kg/m³" must be water's with neutral buoyancy
+FIN_LENGTH = 30.0e-3  # m; from 13.3 cm/s <-> 0.60 BL/s at NoA=6 (BL ≈ 22.2 cm, 7 × 27.4 mm + fin)
+COIL_RESISTANCE = 10.0  # Ω; calibration parameter (docs/parameters.md)
+
+#: Table I normalised stiffness K̂b presets, N·mm/rad.
+STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
+#: Table I hydrodynamic models: (Ca, Cp).
+HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
+    "HM-1": (0.0, 0.0),
+    "HM-2": (1.0, 0.0),
+    "HM-3": (1.0, 0.5),
+    "HM-4": (1.0, 1.0),
+}
+#: Sec. III: fixed resistive coefficients of the study.
+PAPER_CF = 0.06
+PAPER_CD = 2.25
+PAPER_AR = 2.0
+
+
+def _static(**kw: Any) -> Any:
+    return dataclasses.field(metadata={"static": True}, **kw)
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Model:
+    """One μBot in one fluid.  Dimensional, SI.  Build it with :func:`make_model`.
+
+    Attributes:
+      noa: number of actuators NoA ≥ 1 (static).  The chain has NoA+2 links, NoA+1 joints.
+      n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static).
+      segment_length: l, m (head, body and peduncle segments).  AR = l / segment_depth.
+      segment_depth: h, m (vertical extent of the elliptic cross-section; sets m̄ by Eq. 6).
+      segment_width: m (horizontal extent of the elliptic cross-section).
+      fin_length: m (rigid plate, chord along the body axis).
+      fin_depth: m (plate height; the paper says "the same body depth").
+      fin_thickness: m.
+      body_density: kg/m³ (uniform; neutral buoyancy means = fluid_density).
+      fluid_density: ρ_f, kg/m³.
+      ca: added-mass coefficient C_a (Eq. 6).
+      cp: pressure-force correction C_p (Eq. 5).
+      cf: friction coefficient C_f (Eq. 7).
+      cd: drag coefficient C_d (Eq. 7).
+      stiffness: K̃_b, N·m/rad, body-joint spring stiffness (Eq. 11).
+      fin_stiffness_ratio: Γ(N+1) of Eq. 12 (fin joint stiffness = ratio × K̃_b).
+      torque_constant: k_T, N·m/A (Eq. 1).
+      back_emf_constant: k_EMF, V·s (Eq. 1); 0 switches back-EMF off.
+      resistance: coil resistance R, Ω (Eq. 1).
+    """
+
+    noa: int = _static()
+    n_quad: int = _static(default=4)
+    segment_length: Any = PAPER_AR * SEGMENT_DEPTH
+    segment_depth: Any = SEGMENT_DEPTH
+    segment_width: Any = SEGMENT_WIDTH
+    fin_length: Any = FIN_LENGTH
+    fin_depth: Any = SEGMENT_DEPTH
+    fin_thickness: Any = FIN_THICKNESS
+    body_density: Any = WATER_DENSITY
+    fluid_density: Any = WATER_DENSITY
+    ca: Any = 1.0
+    cp: Any = 1.0
+    cf: Any = PAPER_CF
+    cd: Any = PAPER_CD
+    stiffness: Any = 1.0e-3
+    fin_stiffness_ratio: Any = FIN_STIFFNESS_RATIO
+    torque_constant: Any = TORQUE_CONSTANT
+    back_emf_constant: Any = BACK_EMF_CONSTANT
+    resistance: Any = COIL_RESISTANCE
+
+    # ---- derived quantities (cheap, pure; safe inside jit) ------------------------------------
+    @property
+    def n_links(self) -> int:
+        """NoA + 2 (head, NoA−1 body segments, peduncle, fin)."""
+        return self.noa + 2
+
+    @property
+    def n_joints(self) -> int:
+        """NoA + 1 (NoA actuated + the passive fin joint)."""
+        return self.noa + 1
+
+    @property
+    def aspect_ratio(self) -> Any:
+        """AR = l / h (Eq. 10)."""
+        return self.segment_length / self.segment_depth
+
+    @property
+    def normalized_stiffness_nmm(self) -> Any:
+        """K̂_b = K̃_b / AR⁴ in N·mm/rad (Eq. 13, Table I units)."""
+        return self.stiffness * 1e3 / self.aspect_ratio**4
+
+    @property
+    def body_length(self) -> Any:
+        """BL = (NoA+1) segments + fin, m (used for BL/s)."""
+        return (self.noa + 1) * self.segment_length + self.fin_length
+
+    def with_(self, **changes: Any) -> "Model":
+        """A copy with fields replaced (validated again)."""
+        return validate(dataclasses.replace(self, **changes))
+
+
+_POSITIVE = (
+    "segment_length",
+    "segment_depth",
+    "segment_width",
+    "fin_length",
+    "fin_depth",
+    "fin_thickness",
+    "body_density",
+    "fluid_density",
+    "resistance",
+    "torque_constant",
+)
+_NONNEGATIVE = ("ca", "cp", "cf", "cd", "stiffness", "fin_stiffness_ratio", "back_emf_constant")
+
+
+def validate(model: Model) -> Model:
+    """Check a concrete model; raise ``ValueError`` naming the field and value.  Returns it.
+
+    Traced values (inside jit/vmap/grad) are not checked: validation happens at construction.
+    """
+    if not isinstance(model.noa, (int, np.integer)) or isinstance(model.noa, bool) or model.noa < 1:
+        raise ValueError(f"noa must be an integer >= 1, got {model.noa!r}")
+    if not isinstance(model.n_quad, (int, np.integer)) or model.n_quad < 1:
+        raise ValueError(f"n_quad must be an integer >= 1, got {model.n_quad!r}")
+    for name in _POSITIVE + _NONNEGATIVE:
+        value = getattr(model, name)
+        if isinstance(value, jax.core.Tracer):
+            continue
+        arr = np.asarray(value, dtype=float)
+        if not np.all(np.isfinite(arr)):
+            raise ValueError(f"{name} must be finite, got {value!r}")
+        if name in _POSITIVE and not np.all(arr > 0):
+            raise ValueError(f"{name} must be > 0, got {value!r}")
+        if name in _NONNEGATIVE and not np.all(arr >= 0):
+            raise ValueError(f"{name} must be >= 0, got {value!r}")
+    return model
+
+
+def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float) -> float:
+    """K̃_b (N·m/rad) from K̂_b (N·mm/rad) by Eq. 13: K̃_b = K̂_b · AR⁴."""
+    return normalized_nmm * aspect_ratio**4 * 1e-3
+
+
+def make_model(
+    noa: int,
+    stiffness: str | float = "H",
+    hm: str | None = "HM-4",
+    *,
+    ca: float | None = None,
+    cp: float | None = None,
+    ar: float = PAPER_AR,
+    cf: float = PAPER_CF,
+    cd: float = PAPER_CD,
+    **overrides: Any,
+) -> Model:
+    """Build a :class:`Model` from the paper's control parameters.
+
+    Args:
+      noa: number of actuators NoA (any integer ≥ 1).
+      stiffness: a Table I preset ``"H"``, ``"M"``, ``"L"`` or the normalised stiffness K̂_b in
+        N·mm/rad (Eq. 13); converted to K̃_b = K̂_b·AR⁴.
+      hm: ``"HM-1"`` … ``"HM-4"`` (Table I), or ``None`` to give ``ca`` and ``cp`` explicitly.
+      ca, cp: override the preset's C_a / C_p.
+      ar: segment aspect ratio AR = l/h; the depth h stays at 13.7 mm, the length becomes AR·h.
+      cf, cd: resistive coefficients (Eq. 7).
+      overrides: any other :class:`Model` field (e.g. ``resistance=8.0``, ``fin_length=0.035``).
+
+    Raises:
+      ValueError: unknown preset or invalid value (naming the field).
+    """
+    if isinstance(stiffness, str):
+        key = stiffness.strip().upper()
+        if key not in STIFFNESS_PRESETS_NMM:
+            raise ValueError(f"stiffness must be one of H, M, L or a number, got {stiffness!r}")
+        k_hat = STIFFNESS_PRESETS_NMM[key]
+    else:
+        k_hat = float(stiffness)
+        if not math.isfinite(k_hat) or k_hat < 0:
+            raise ValueError(f"stiffness must be a finite number >= 0, got {stiffness!r}")
+    if hm is not None:
+        key = hm.strip().upper()
+        if not key.startswith("HM-"):
+            key = "HM-" + key
+        if key not in HYDRO_PRESETS:
+            raise ValueError(f"hm must be one of {', '.join(HYDRO_PRESETS)}, got {hm!r}")
+        ca0, cp0 = HYDRO_PRESETS[key]
+    else:
+        if ca is None or cp is None:
+            raise ValueError("with hm=None both ca and cp must be given")
+        ca0, cp0 = ca, cp
+    ca = ca0 if ca is None else ca
+    cp = cp0 if cp is None else cp
+    if not (isinstance(ar, (int, float)) and math.isfinite(ar) and ar > 0):
+        raise ValueError(f"ar must be a finite number > 0, got {ar!r}")
+    depth = overrides.pop("segment_depth", SEGMENT_DEPTH)
+    fields = dict(
+        noa=noa,
+        segment_length=ar * depth,
+        segment_depth=depth,
+        fin_depth=depth,
+        ca=float(ca),
+        cp=float(cp),
+        cf=float(cf),
+        cd=float(cd),
+        stiffness=stiffness_from_normalized(k_hat, ar),
+    )
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}
+    if unknown:
+        raise ValueError(f"unknown model field(s): {', '.join(sorted(unknown))}")
+    fields.update(overrides)
+    return validate(Model(**fields))
+
+
+# ---- per-link constants used by the dynamics ---------------------------------------------------
+
+
+@dataclasses.dataclass(frozen=True)
+class LinkConstants:
+    """Per-link scalars derived from a :class:`Model`; tuples of length NoA+2 (Python tuples of
+    scalars so that the hot step never indexes a stacked array).
+
+    All quantities are in the link frame at the link's anterior point p (see docs/model.md):
+      length: L (m).
+      inertia_w: I_ωω = I_c + m L²/4 + m̄ L³/3   (rigid about p + Lighthill added mass, Eq. 5–6).
+      inertia_wy: I_ωy = m L/2 + m̄ L²/2          (ω–lateral coupling).
+      mass_x: m (no longitudinal added mass in slender-body theory).
+      mass_y: m + m̄ L (lateral: rigid + added).
+      added_mass: m̄ L (kg), the lateral added mass of the link alone.
+      added_w, added_wy: m̄ L³/3, m̄ L²/2: the other entries of the added-mass matrix M_a.
+      mbar: m̄ = C_a π h²ρ_f/4 (kg/m, Eq. 6).
+      pressure: ½ C_p m̄ (kg/m), coefficient of the boundary pressure force (Eq. 5).
+      friction: ½ ρ_f C_f P L (kg/m), coefficient of |u|u (Eq. 7).
+      drag: ½ ρ_f C_d h (kg/m²), coefficient of ∫|w|w ds (Eq. 7).
+      quad_s: Gauss–Legendre abscissae along the link, s ∈ (0, L) (m).
+      quad_w: their weights (m).
+      mass, com: rigid mass (kg) and centre-of-mass offset along the axis (m), for diagnostics.
+      inertia_com: rigid rotational inertia about the centre of mass (kg m²).
+    """
+
+    length: tuple
+    inertia_w: tuple
+    inertia_wy: tuple
+    mass_x: tuple
+    mass_y: tuple
+    added_mass: tuple
+    added_w: tuple
+    added_wy: tuple
+    mbar: tuple
+    pressure: tuple
+    friction: tuple
+    drag: tuple
+    quad_s: tuple
+    quad_w: tuple
+    mass: tuple
+    com: tuple
+    inertia_com: tuple
+
+
+def link_constants(model: Model) -> LinkConstants:
+    """Derive :class:`LinkConstants` (traceable: works on traced model leaves)."""
+    nodes, weights = np.polynomial.legendre.leggauss(model.n_quad)
+    rho_b, rho_f = model.body_density, model.fluid_density
+
+    def link(length, depth, width_or_thickness, is_fin):
+        if is_fin:
+            mass = rho_b * length * depth * width_or_thickness  # rectangular plate
+            i_com = mass * (length**2 + width_or_thickness**2) / 12.0
+            # Plate perimeter 2(h + t) (model-gaps: "plate perimeter for the fin").
+            perimeter = 2.0 * (depth + width_or_thickness)
+        else:
+            mass = rho_b * math.pi / 4.0 * depth * width_or_thickness * length  # elliptic cylinder
+            i_com = mass * (length**2 / 12.0 + width_or_thickness**2 / 16.0)
+            perimeter = ellipse_perimeter(depth / 2.0, width_or_thickness / 2.0)
+        mbar = model.ca * math.pi / 4.0 * depth**2 * rho_f  # Eq. 6
+        return dict(
+            length=length,
+            inertia_w=i_com + mass * length**2 / 4.0 + mbar * length**3 / 3.0,
+            inertia_wy=mass * length / 2.0 + mbar * length**2 / 2.0,
+            mass_x=mass,
+            mass_y=mass + mbar * length,
+            added_mass=mbar * length,
+            added_w=mbar * length**3 / 3.0,
+            added_wy=mbar * length**2 / 2.0,
+            mbar=mbar,
+            pressure=0.5 * model.cp * mbar,
+            friction=0.5 * rho_f * model.cf * perimeter * length,
+            drag=0.5 * rho_f * model.cd * depth,
+            quad_s=tuple(0.5 * length * (1.0 + x) for x in nodes),
+            quad_w=tuple(0.5 * length * w for w in weights),
+            mass=mass,
+            com=0.5 * length,
+            inertia_com=i_com,
+        )
+
+    seg = link(model.segment_length, model.segment_depth, model.segment_width, False)
+    fin = link(model.fin_length, model.fin_depth, model.fin_thickness, True)
+    links = [seg] * (model.noa + 1) + [fin]
+    return LinkConstants(**{k: tuple(d[k] for d in links) for k in seg})
+
+
+def ellipse_perimeter(a, b):
+    """Ramanujan's second approximation of the perimeter of an ellipse with semi-axes a, b (m).
+
+    The segment perimeter P_j of Eq. 7 (relative error < 1e-9 for our 2:1 ellipse).  Traceable.
+    """
+    hh = ((a - b) / (a + b)) ** 2
+    return math.pi * (a + b) * (1.0 + 3.0 * hh / (10.0 + jnp.sqrt(4.0 - 3.0 * hh)))
+
+
+def joint_stiffnesses(model: Model) -> tuple:
+    """K_b^j for j = 1..NoA+1 (Eq. 11–12): K̃_b on body joints, Γ·K̃_b on the fin joint."""
+    return (model.stiffness,) * model.noa + (model.fin_stiffness_ratio * model.stiffness,)

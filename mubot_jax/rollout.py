@@ -1,0 +1,233 @@
+"""Rollouts: integrate one swimmer with ``lax.scan``, vmapped outside; the paper's reward.
+
+Public, jitted at this edge:
+  * :func:`simulate` — one swim → :class:`Trajectory` (decimated states + centre of mass).
+  * :func:`reward` — the paper's reward for one swimmer (no trajectory stored).
+  * :func:`batch_rewards` — rewards of a batch of gaits (and optionally of models), one call.
+
+"Forward speed" (docs/model.md §6): the displacement of the centre of mass over the reward
+window [T − window, T], projected on the head's circular-mean swimming direction over that window,
+divided by the window length.  It is signed: swimming backwards gives a negative reward.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import dynamics
+from .gait import Gait
+from ._jit import jit
+from .integrate import get_step
+from .model import LinkConstants, Model
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """Static integration settings (hashable; a change recompiles).
+
+    Attributes:
+      dt: fixed time step, s (chosen by docs/convergence.md).
+      duration: swim length T, s (paper: 6 s).
+      window: reward window at the end of the swim, s (paper: last 2 s).
+      method: ``"rk4"`` (default), ``"rk2"`` or ``"euler"``.
+      save_every: steps between stored samples in :func:`simulate`.
+    """
+
+    dt: float = 4.0e-3
+    duration: float = 6.0
+    window: float = 2.0
+    method: str = "rk4"
+    save_every: int = 10
+
+    def __post_init__(self):
+        for name in ("dt", "duration", "window"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
+            raise ValueError(f"duration {self.duration} s is not a whole number of dt={self.dt} s steps")
+        if abs(self.window / self.dt - round(self.window / self.dt)) > 1e-6:
+            raise ValueError(f"window {self.window} s is not a whole number of dt={self.dt} s steps")
+        if self.window > self.duration:
+            raise ValueError(f"window ({self.window} s) must not exceed duration ({self.duration} s)")
+        if not (isinstance(self.save_every, int) and self.save_every >= 1):
+            raise ValueError(f"save_every must be an integer >= 1, got {self.save_every!r}")
+        get_step(self.method)  # validates the name
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def n_window(self) -> int:
+        return int(round(self.window / self.dt))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Reduced-coordinate state of one swimmer (leading axes are batch/time axes).
+
+    q:  (..., NoA+4) = (x [m], y [m], ψ [rad], φ_1 … φ_{NoA+1} [rad]).
+    qd: (..., NoA+4) = (ẋ, ẏ [m/s], ψ̇, φ̇_1 … [rad/s]).
+    """
+
+    q: Any
+    qd: Any
+
+
+def rest_state(model: Model, heading: float = 0.0, position=(0.0, 0.0), joint_angles=None) -> State:
+    """A swimmer at rest, head at ``position``, swimming direction ``heading`` (rad)."""
+    n = model.n_joints
+    phi = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, dtype=float)
+    if phi.shape != (n,):
+        raise ValueError(f"joint_angles must have NoA+1={n} entries, got shape {phi.shape}")
+    q = np.concatenate([[position[0], position[1], heading], phi])
+    return State(q=q, qd=np.zeros_like(q))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class Trajectory:
+    """A stored swim (arrays; shapes for one swimmer, batch axes lead).
+
+    t: (T,) s;  q, qd: (T, NoA+4) as in :class:`State`;  com: (T, 2) centre of mass, m.
+    """
+
+    t: Any
+    q: Any
+    qd: Any
+    com: Any
+
+
+def _unstack(x, n):
+    return tuple(x[..., i] for i in range(n))
+
+
+def link_frames(links: LinkConstants, q):
+    """World anterior points p_i and tail-ward axes e_i of every link (tuples of scalars).
+
+    Returns (px, py, ex, ey), each a tuple of NoA+2 scalars, plus the tip of the fin (x, y).
+    """
+    x, y, psi = q[:3]
+    theta = psi + jnp.pi  # absolute angle of e_0
+    px, py, ex, ey = [], [], [], []
+    for i in range(len(links.length)):
+        if i > 0:
+            theta = theta + q[2 + i]
+        c, s = jnp.cos(theta), jnp.sin(theta)
+        px.append(x), py.append(y), ex.append(c), ey.append(s)
+        x, y = x + links.length[i] * c, y + links.length[i] * s
+    return (tuple(px), tuple(py), tuple(ex), tuple(ey)), (x, y)
+
+
+def centre_of_mass(links: LinkConstants, q):
+    """Centre of mass of the rigid links (no added mass), world, m."""
+    (px, py, ex, ey), _ = link_frames(links, q)
+    mx = my = 0.0
+    for i in range(len(px)):
+        mx = mx + links.mass[i] * (px[i] + links.com[i] * ex[i])
+        my = my + links.mass[i] * (py[i] + links.com[i] * ey[i])
+    total = sum(links.mass)
+    return mx / total, my / total
+
+
+def _vector_field(params):
+    def f(t, y):
+        q, qd = y
+        return qd, dynamics.accelerations(params, t, q, qd)
+
+    return f
+
+
+def _initial(model: Model, state: State | None):
+    if state is None:
+        state = rest_state(model)
+    n = model.n_joints + 3
+    q = jnp.asarray(state.q)
+    return (_unstack(q, n), _unstack(jnp.asarray(state.qd, dtype=q.dtype), n))
+
+
+def _advance(f, step, y, t0, dt, n_steps):
+    def body(i, y):
+        return step(f, t0 + i * dt, y, dt)
+
+    return jax.lax.fori_loop(0, n_steps, body, y)
+
+
+def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None = None) -> Trajectory:
+    params = dynamics.step_params(model, gait)
+    f = _vector_field(params)
+    step = get_step(options.method)
+    y0 = _initial(model, state)
+    dt, k = options.dt, options.save_every
+    n_save = options.n_steps // k
+
+    def outer(carry, i):
+        y = _advance(f, step, carry, i * k * dt, dt, k)
+        return y, y
+
+    _, ys = jax.lax.scan(outer, y0, jnp.arange(n_save))
+    q = jnp.stack([jnp.concatenate([y0[0][j][None], ys[0][j]]) for j in range(len(y0[0]))], axis=-1)
+    qd = jnp.stack([jnp.concatenate([y0[1][j][None], ys[1][j]]) for j in range(len(y0[1]))], axis=-1)
+    com = jnp.stack(centre_of_mass(params.links, _unstack(q, q.shape[-1])), axis=-1)
+    t = jnp.arange(n_save + 1) * (k * dt)
+    return Trajectory(t=t.astype(q.dtype), q=q, qd=qd, com=com)
+
+
+def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None = None):
+    params = dynamics.step_params(model, gait)
+    f = _vector_field(params)
+    step = get_step(options.method)
+    y0 = _initial(model, state)
+    dt = options.dt
+    n1 = options.n_steps - options.n_window
+    y = _advance(f, step, y0, 0.0, dt, n1) if n1 > 0 else y0
+    com0 = centre_of_mass(params.links, y[0])
+
+    def body(i, carry):
+        y, hc, hs = carry
+        y = step(f, (n1 + i) * dt, y, dt)
+        return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2])
+
+    zero = jnp.zeros_like(y0[0][0])
+    y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
+    com1 = centre_of_mass(params.links, y[0])
+    # Circular-mean heading over the window; forward speed = projected COM displacement / window.
+    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
+    speed = ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * options.window)
+    return speed
+
+
+simulate = jit(_simulate, static_argnames=("options",))
+simulate.__doc__ = """Simulate one swim.  ``(model, gait, options=SimOptions(), state=None) -> Trajectory``.
+
+Starts from ``state`` (default: at rest, straight, head at the origin swimming along +x).
+"""
+
+reward = jit(_reward, static_argnames=("options",))
+reward.__doc__ = """The paper's reward (forward speed, m/s) of one swim; see the module docstring."""
+
+
+def _batch_axes(tree):
+    return jax.tree_util.tree_map(lambda x: 0 if np.ndim(x) > 0 else None, tree)
+
+
+@jit(static_argnames=("options",))
+def _batch_rewards(model, gait, options):
+    return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(_batch_axes(model), 0))(model, gait)
+
+
+def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions()):
+    """Rewards (m/s) of a batch of gaits (leading axis B) in one jitted, vmapped call.
+
+    ``model`` leaves may be scalars (shared) or length-B arrays (one model per rollout, e.g. a
+    grid over C_a, C_p or different cases of one NoA).  Returns shape (B,).
+    """
+    return _batch_rewards(model, gaits, options)
