@@ -11,13 +11,13 @@ Python API (the CLI and notebooks use the same functions)::
 
 from .diagnostics import Diagnostics, diagnose, link_geometry
 from .gait import Gait, gait_to_vector, make_gait, travelling_wave_gait, vector_to_gait, voltages
-from .model import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM, Model, make_model
+from .model import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM, Model, make_model, stack_models
 from .rollout import SimOptions, State, Trajectory, batch_rewards, rest_state, reward, simulate
 
 __all__ = [
     "Diagnostics", "Gait", "HYDRO_PRESETS", "Model", "STIFFNESS_PRESETS_NMM", "SimOptions", "State",
     "Trajectory", "batch_rewards", "diagnose", "gait_to_vector", "link_geometry", "make_gait",
-    "make_model", "rest_state", "reward", "simulate", "travelling_wave_gait", "vector_to_gait",
+    "make_model", "stack_models", "rest_state", "reward", "simulate", "travelling_wave_gait", "vector_to_gait",
     "voltages",
 ]
 __version__ = "0.1.0"

@@ -1,21 +1,51 @@
-"""Command-line interface: a thin layer over the Python API."""
+"""Command-line interface: a thin layer over the Python API.
+
+Each sub-command lives in ``mubot_jax/commands/<name>.py`` and exposes
+``register(subparsers)`` which adds its parser and sets ``func``.  ``func(args)`` returns an exit
+code.  Bad arguments print one line and exit with code 2 (never a traceback): commands raise
+:class:`UsageError` (or ``ValueError`` from the API), and :func:`main` turns it into that line.
+"""
 
 from __future__ import annotations
 
 import argparse
+import importlib
+import pkgutil
 import sys
+
+from . import commands
+
+
+class UsageError(Exception):
+    """A bad argument or input: reported as one line, exit code 2."""
+
+
+class _Parser(argparse.ArgumentParser):
+    def error(self, message):  # one line, exit 2 (argparse's default prints usage too)
+        self.exit(2, f"{self.prog}: error: {message}\n")
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(prog="mubot-jax", description=__doc__)
-    parser.add_subparsers(dest="command", required=True)
+    parser = _Parser(prog="mubot-jax", description="μBot swimming simulator and gait optimiser (JAX).")
+    sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
+    for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
+        module = importlib.import_module(f"{commands.__name__}.{info.name}")
+        if hasattr(module, "register"):
+            module.register(sub)
     return parser
 
 
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    return int(args.func(args) or 0)
+    try:
+        return int(args.func(args) or 0)
+    except (UsageError, ValueError, FileNotFoundError) as exc:
+        print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
+        return 2
+    except KeyboardInterrupt:
+        print(f"mubot-jax {args.command}: interrupted", file=sys.stderr)
+        return 130
 
 
 if __name__ == "__main__":

@@ -350,3 +350,18 @@ def ellipse_perimeter(a, b):
 def joint_stiffnesses(model: Model) -> tuple:
     """K_b^j for j = 1..NoA+1 (Eq. 11–12): K̃_b on body joints, Γ·K̃_b on the fin joint."""
     return (model.stiffness,) * model.noa + (model.fin_stiffness_ratio * model.stiffness,)
+
+
+def stack_models(models) -> Model:
+    """Stack models that share NoA and n_quad into one model with length-B leaves.
+
+    The result feeds :func:`mubot_jax.rollout.batch_rewards` (one model per rollout), e.g. every
+    case × repeat × rollout of one NoA in the sweep.
+    """
+    models = list(models)
+    if not models:
+        raise ValueError("stack_models needs at least one model")
+    static = {(m.noa, m.n_quad) for m in models}
+    if len(static) != 1:
+        raise ValueError(f"models to stack must share noa and n_quad, got {sorted(static)}")
+    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x, dtype=float) for x in xs]), *models)
