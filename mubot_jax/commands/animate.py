@@ -1,0 +1,74 @@
+"""``mubot-jax animate``: render a swim (simulated now, or saved by ``simulate --out``) to GIF/MP4.
+
+Examples::
+
+    mubot-jax animate --noa 4 --hm 3 --duration 3 --out swim.gif
+    mubot-jax simulate --noa 4 --out swim.npz && mubot-jax animate --from-npz swim.npz --out swim.mp4
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+
+from . import _common
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "animate",
+        help="render a swim to .gif or .mp4",
+        description="Render a top view of one swim (chain, fin, centre-of-mass trail, camera following "
+                    "the robot).  .gif needs only Pillow; .mp4 needs ffmpeg on PATH.",
+    )
+    _common.add_model_gait_args(p)
+    p.add_argument("--out", required=True, metavar="FILE", help="output file, .gif or .mp4")
+    p.add_argument("--fps", type=float, default=None,
+                   help="frames per second (default: real time, one frame per stored sample)")
+    p.add_argument("--from-npz", default=None, metavar="FILE.npz",
+                   help="animate a trajectory saved by 'mubot-jax simulate --out' (model/gait flags ignored)")
+    p.add_argument("--dpi", type=int, default=100, help="resolution (default 100)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..animation import _writer, render
+
+    _common.check_out_path(args.out, (".gif", ".mp4"))
+    if args.fps is not None and not args.fps > 0:
+        raise _common._usage(f"--fps must be > 0, got {args.fps!r}")
+    if args.dpi < 10:
+        raise _common._usage(f"--dpi must be >= 10, got {args.dpi!r}")
+    _writer(args.out, args.fps or 25.0)  # .mp4 without ffmpeg: fail before simulating
+
+    if args.from_npz is not None:
+        data = _common.load_npz(args.from_npz)
+        t, points, com = data["t"], data["points"], data["com"]
+        frequency = float(data["frequency"])
+        body_length = float(data["body_length_m"])
+        speed = float(data["speed_m_s"])
+        title = f"μBot NoA {int(data['noa'])}, f = {frequency:.3g} Hz ({os.path.basename(args.from_npz)})"
+        print(f"loaded {args.from_npz}: {len(t)} samples, {t[-1]:g} s")
+    else:
+        import numpy as np
+
+        import mubot_jax as mj
+
+        model, gait, options, labels = _common.build(args)
+        for line in _common.describe(model, gait, options, labels):
+            print(line)
+        sys.stdout.flush()
+        traj = mj.simulate(model, gait, options=options)
+        t, com = np.asarray(traj.t), np.asarray(traj.com)
+        points = np.asarray(mj.link_geometry(model, traj))
+        speed = float(mj.reward(model, gait, options=options))
+        frequency = float(gait.frequency)
+        body_length = float(model.body_length)
+        title = f"μBot NoA {model.noa}, f = {frequency:.3g} Hz"
+        print(_common.speed_line(speed, body_length))
+    sys.stdout.flush()
+    render(t, points, com, args.out, fps=args.fps, frequency=frequency, body_length=body_length,
+           title=title, speed=speed, progress=not args.no_progress, dpi=args.dpi)
+    print(f"wrote {args.out} ({len(t)} frames)")
+    return 0

@@ -1,0 +1,52 @@
+"""``mubot-jax simulate``: one swim; prints the forward speed (cm/s, BL/s) and optionally saves it.
+
+Example::
+
+    mubot-jax simulate --noa 4 --stiffness H --hm 3 --amplitude 4 --phase 0.75,0.5,0.25 \\
+        --frequency 2 --out swim.npz
+"""
+
+from __future__ import annotations
+
+import math
+import sys
+
+from . import _common
+
+
+def register(subparsers) -> None:
+    p = subparsers.add_parser(
+        "simulate",
+        help="simulate one swim and print its speed",
+        description="Simulate one swim of the μBot and print the paper's reward (forward speed of the "
+                    "centre of mass over the last --window seconds) in cm/s and BL/s.",
+    )
+    _common.add_model_gait_args(p)
+    p.add_argument("--out", default=None, metavar="FILE.npz",
+                   help="write t, q, qd, com, points and the model/gait metadata to this .npz file")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    if args.out is not None:
+        _common.check_out_path(args.out, (".npz",))
+    model, gait, options, labels = _common.build(args)
+    for line in _common.describe(model, gait, options, labels):
+        print(line)
+    sys.stdout.flush()
+
+    import mubot_jax as mj
+
+    speed = float(mj.reward(model, gait, options=options))
+    body_length = float(model.body_length)
+    print(_common.speed_line(speed, body_length))
+    if args.out is not None:
+        traj = mj.simulate(model, gait, options=options)
+        points = mj.link_geometry(model, traj)
+        _common.save_npz(args.out, model, gait, options, labels, traj, points, speed)
+        print(f"wrote {args.out}")
+    if not math.isfinite(speed):
+        print("mubot-jax simulate: error: the simulation diverged (speed is not finite); "
+              "try a smaller --dt", file=sys.stderr)
+        return 1
+    return 0
