@@ -1,0 +1,186 @@
+"""The ``mubot-jax`` command line: simulate, animate, and one-line errors for bad input.
+
+Every run here uses NoA 2 and the same short swim (``SHORT``) so that one compilation is shared by
+all tests in this process.
+"""
+
+from __future__ import annotations
+
+import os
+import re
+import shutil
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from mubot_jax.cli import build_parser, main
+from mubot_jax.commands import _common
+
+SHORT = ["--noa", "2", "--duration", "1", "--window", "0.5"]
+
+
+def run_cli(argv):
+    """``main(argv)`` as an exit code, including argparse's SystemExit."""
+    try:
+        return main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+@pytest.fixture(scope="module")
+def saved_swim(tmp_path_factory):
+    """One ``simulate --out`` run, shared: (path, stdout)."""
+    path = tmp_path_factory.mktemp("cli") / "swim.npz"
+    import contextlib
+    import io
+
+    out, err = io.StringIO(), io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(err):
+        code = main(["simulate", *SHORT, "--out", str(path)])
+    assert code == 0, err.getvalue()
+    return path, out.getvalue()
+
+
+def test_simulate_writes_documented_npz(saved_swim):
+    path, stdout = saved_swim
+    assert path.is_file()
+    with np.load(path, allow_pickle=False) as data:
+        assert set(_common.NPZ_KEYS) <= set(data.files)
+        t, q, qd, com, points = (data[k] for k in ("t", "q", "qd", "com", "points"))
+        n = t.shape[0]
+        assert n == 1 / (4e-3 * 10) + 1  # 1 s of samples every 10 steps of 4 ms, plus t = 0
+        assert q.shape == qd.shape == (n, 2 + 4)
+        assert com.shape == (n, 2)
+        assert points.shape == (n, 2 + 3, 2)
+        assert np.all(np.isfinite(q)) and np.all(np.isfinite(points))
+        assert int(data["noa"]) == 2
+        assert float(data["frequency"]) == 2.0
+        np.testing.assert_allclose(data["amplitude"], [3.0, 3.0])
+        np.testing.assert_allclose(data["phase"], [0.0, 0.75])
+        assert str(data["hm"]) == "HM-4" and str(data["stiffness_label"]) == "H"
+        np.testing.assert_allclose(float(data["stiffness"]), 1.0 / 16)
+        speed, bl = float(data["speed_m_s"]), float(data["body_length_m"])
+        # the chain polyline has the body length (segments + fin) at every sample
+        lengths = np.linalg.norm(np.diff(points, axis=1), axis=-1).sum(axis=1)
+        np.testing.assert_allclose(lengths, bl, rtol=1e-9)
+    assert np.isfinite(speed) and speed > 0
+    cm = re.search(r"([-\d.]+) cm/s", stdout)
+    bls = re.search(r"([-\d.]+) BL/s", stdout)
+    assert cm and bls, stdout
+    assert float(cm.group(1)) == pytest.approx(100 * speed, abs=1e-3)
+    assert float(bls.group(1)) == pytest.approx(speed / bl, abs=1e-4)
+    assert "gait:" in stdout and "wrote" in stdout
+
+
+def test_simulate_without_out_prints_speed_only(capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run_cli(["simulate", *SHORT, "--amplitude", "3", "--phase", "0.75"]) == 0
+    out = capsys.readouterr().out
+    assert "cm/s" in out and "BL/s" in out and "wrote" not in out
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_gait_flags_are_parsed():
+    args = build_parser().parse_args(["simulate", "--noa", "4", "--phase-lag", "0.25", "--amplitude", "1,2,3,4",
+                                      "--hm", "3", "--stiffness", "0.05"])
+    model, gait, options, labels = _common.build(args)
+    np.testing.assert_allclose(gait.phase, [0.0, 0.75, 0.5, 0.25])
+    np.testing.assert_allclose(gait.amplitude, [1, 2, 3, 4])
+    np.testing.assert_allclose(model.normalized_stiffness_nmm, 0.05)
+    assert labels["hm"] == "HM-3" and options.duration == 6.0
+    args = build_parser().parse_args(["simulate", "--noa", "2", "--ca", "0.5", "--cp", "0.7"])
+    model, *_ = _common.build(args)
+    assert (float(model.ca), float(model.cp)) == (0.5, 0.7)
+
+
+BAD = [
+    ["simulate", "--noa", "0"],
+    ["simulate", "--noa", "two"],
+    ["simulate", "--noa", "2", "--stiffness", "X"],
+    ["simulate", "--noa", "4", "--amplitude", "1,2"],
+    ["simulate", "--noa", "2", "--amplitude", "1,a"],
+    ["simulate", "--noa", "2", "--phase", "0.1,0.2,0.3"],
+    ["simulate", "--noa", "2", "--phase", "0.1", "--phase-lag", "0.2"],
+    ["simulate", "--noa", "2", "--duration", "-1"],
+    ["simulate", "--noa", "2", "--duration", "1", "--window", "2"],
+    ["simulate", "--noa", "2", "--duration", "1.001"],
+    ["simulate", "--noa", "2", "--hm", "7"],
+    ["simulate", "--noa", "2", "--hm", "HM-9"],
+    ["simulate", "--noa", "2", "--frequency", "0"],
+    ["simulate", "--noa", "2", "--resistance", "-3"],
+    ["simulate", "--noa", "2", "--out", "swim.txt"],
+    ["simulate", "--noa", "2", "--out", "no/such/folder/swim.npz"],
+    ["simulate", "--bogus"],
+    ["animate", "--noa", "2"],  # --out is required
+    ["animate", "--noa", "2", "--out", "swim.avi"],
+    ["animate", "--from-npz", "missing.npz", "--out", "swim.gif"],
+    ["animate", "--noa", "2", "--out", "swim.gif", "--fps", "0"],
+]
+
+
+@pytest.mark.parametrize("argv", BAD, ids=[" ".join(a) for a in BAD])
+def test_bad_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch):
+    monkeypatch.chdir(tmp_path)
+    assert run_cli(argv) == 2
+    err = capsys.readouterr().err
+    assert err.strip() and "\n" not in err.strip(), err
+    assert "Traceback" not in err
+    assert err.startswith("mubot-jax")
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_mp4_without_ffmpeg_is_one_line(capsys, tmp_path, saved_swim):
+    from matplotlib import animation as manim
+
+    if manim.writers.is_available("ffmpeg"):
+        pytest.skip("ffmpeg is installed")
+    assert run_cli(["animate", "--from-npz", str(saved_swim[0]), "--out", str(tmp_path / "a.mp4")]) == 2
+    err = capsys.readouterr().err.strip()
+    assert "ffmpeg" in err and "\n" not in err
+
+
+def test_console_script_bad_argument_subprocess(tmp_path):
+    exe = shutil.which("mubot-jax", path=os.pathsep.join([str(Path(sys.executable).parent), os.environ.get("PATH", "")]))
+    assert exe, "the mubot-jax console script is not installed (pip install -e .)"
+    proc = subprocess.run([exe, "simulate", "--noa", "0"], capture_output=True, text=True, cwd=tmp_path, timeout=300)
+    assert proc.returncode == 2
+    assert proc.stderr.strip().count("\n") == 0 and "Traceback" not in proc.stderr
+    assert "noa" in proc.stderr
+
+
+def _gif_frames(path):
+    from PIL import Image
+
+    with Image.open(path) as im:
+        return im.n_frames, im.size
+
+
+def test_animate_cli_writes_gif(capsys, tmp_path, saved_swim):
+    out = tmp_path / "swim.gif"
+    assert run_cli(["animate", *SHORT, "--out", str(out), "--dpi", "30", "--no-progress"]) == 0
+    stdout = capsys.readouterr().out
+    assert "cm/s" in stdout and "wrote" in stdout
+    frames, size = _gif_frames(out)
+    assert frames == 26 and size == (180, 120)
+
+
+def test_animate_from_npz(capsys, tmp_path, saved_swim):
+    out = tmp_path / "again.gif"
+    assert run_cli(["animate", "--from-npz", str(saved_swim[0]), "--out", str(out), "--dpi", "30", "--fps", "10"]) == 0
+    assert _gif_frames(out)[0] == 26
+
+
+def test_animate_python_api(tmp_path):
+    import mubot_jax as mj
+    from mubot_jax.animation import animate
+
+    model = mj.make_model(noa=2)
+    gait = mj.travelling_wave_gait(2)
+    traj = mj.simulate(model, gait, options=mj.SimOptions(duration=1.0, window=0.5))
+    path = animate(model, gait, traj, str(tmp_path / "api.gif"), fps=20, progress=False, dpi=30)
+    assert Path(path).is_file() and _gif_frames(path)[0] == 26
+    with pytest.raises(ValueError, match="gif or .mp4"):
+        animate(model, gait, traj, str(tmp_path / "api.png"), progress=False)
