@@ -1,0 +1,131 @@
+"""Per-case analyses of an optimised gait (paper Figs. 4–7), from a re-simulated swim.
+
+:func:`analyze` runs :func:`~mubot_jax.simulate` + :func:`~mubot_jax.diagnose` for one model and
+gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md §Analyses):
+
+* window: the stored samples with t ≥ T − window (the reward window).
+* swimming direction u: the circular mean of the head heading ψ over the window (as the reward).
+* speed: COM displacement over the window projected on u, divided by the window length (m/s);
+  the sweep reports the exact reward from :func:`~mubot_jax.batch_rewards` beside it.
+* wavelength: each joint angle φ_j(t) is fitted over the window by least squares with
+  a + b·cos(2πft) + c·sin(2πft); its phase θ_j (cycles) is the lag of the fundamental.  The lag per
+  joint Δ = mean of the consecutive differences of θ wrapped into (−½, ½] (actuated joints
+  1..NoA; the passive fin joint is added only when NoA = 1).  Waves per segment = Δ; wavelength =
+  segment_length / Δ (positive for a tail-ward travelling wave).
+* Ā: √2 × the standard deviation (the amplitude of a sinusoid) of each link midpoint's lateral
+  displacement (normal to u, relative to the centre of mass) over the window, averaged over links;
+  reported as Ā/l.  U/(lf) = speed / (segment_length · f).
+* thrust by mechanism: world force on each link projected on u, averaged over the window (N);
+  ``thrust_total`` sums over all links (body + fin); ``thrust_per_link`` keeps the links
+  (0 head, 1..NoA−1 body, NoA peduncle, NoA+1 fin).
+* tail torque by mechanism: torque about the fin joint (the fin link's anterior joint) from
+  each fluid mechanism, plus the fin-joint spring torque; RMS over the window (means are ≈ 0).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from .diagnostics import MECHANISMS, diagnose, link_geometry
+from .gait import Gait
+from .model import Model
+from .rollout import SimOptions, simulate
+
+
+def window_mask(t, options: SimOptions) -> np.ndarray:
+    t = np.asarray(t)
+    return t >= options.duration - options.window - 1e-9
+
+
+def fundamental_phase(t, x, frequency):
+    """Least-squares fit x ≈ a + A cos(2π(f t − θ)); returns (A, θ in cycles ∈ [0, 1))."""
+    t, x = np.asarray(t, float), np.asarray(x, float)
+    w = 2 * math.pi * frequency * t
+    basis = np.stack([np.ones_like(t), np.cos(w), np.sin(w)], axis=1)
+    coef, *_ = np.linalg.lstsq(basis, x, rcond=None)
+    b, c = coef[1], coef[2]
+    amp = float(np.hypot(b, c))
+    theta = float((math.atan2(c, b) / (2 * math.pi)) % 1.0)  # b cos + c sin = A cos(w − 2πθ)
+    return amp, theta
+
+
+def wave_lag(thetas) -> float:
+    """Mean phase lag per joint (cycles) from fundamental phases, each difference wrapped to (−½, ½]."""
+    thetas = np.asarray(thetas, float)
+    if thetas.size < 2:
+        return float("nan")
+    d = np.diff(thetas)
+    d = d - np.round(d)  # wrap into [−½, ½]
+    return float(np.mean(d))
+
+
+def analyze(model: Model, gait: Gait, options: SimOptions) -> dict:
+    """Re-simulate ``gait`` on ``model`` and return the per-case numbers (see module doc)."""
+    traj = simulate(model, gait, options=options)
+    diag = diagnose(model, gait, traj)
+    t = np.asarray(traj.t)
+    q = np.asarray(traj.q)
+    win = window_mask(t, options)
+    noa = model.noa
+    seg = float(model.segment_length)
+    freq = float(np.asarray(gait.frequency))
+    if not np.all(np.isfinite(q)):
+        return {"diverged": True}
+
+    psi = q[win, 2]
+    hc, hs = np.mean(np.cos(psi)), np.mean(np.sin(psi))
+    nrm = math.hypot(hc, hs) or 1.0
+    u = np.array([hc, hs]) / nrm
+    n = np.array([-u[1], u[0]])
+    com = np.asarray(traj.com)
+    tw = t[win]
+    span = tw[-1] - tw[0] if tw.size > 1 else float("nan")
+    speed = float(np.dot(com[win][-1] - com[win][0], u) / span)
+
+    # wavelength from joint-angle phase lags
+    joints = list(range(noa)) if noa >= 2 else list(range(noa + 1))
+    fits = [fundamental_phase(tw, q[win, 3 + j], freq) for j in range(noa + 1)]
+    lag = wave_lag([fits[j][1] for j in joints])
+    wavelength = seg / lag if lag and np.isfinite(lag) and lag != 0 else float("nan")
+
+    # lateral amplitude of the link midpoints relative to the COM
+    pts = np.asarray(link_geometry(model, traj))[win]  # (Tw, NoA+3, 2)
+    mids = 0.5 * (pts[:, 1:] + pts[:, :-1])
+    lateral = (mids - com[win][:, None, :]) @ n
+    amp_links = math.sqrt(2.0) * np.std(lateral, axis=0)
+    a_bar = float(np.mean(amp_links))
+
+    thrust_per_link, thrust_total = {}, {}
+    for mech in MECHANISMS:
+        fw = np.asarray(diag.force_world[mech])[win]  # (Tw, n_links, 2)
+        per = np.mean(fw @ u, axis=0)
+        thrust_per_link[mech] = per.tolist()
+        thrust_total[mech] = float(per.sum())
+
+    fin = noa + 1
+
+    def rms(x):
+        return float(np.sqrt(np.mean(np.square(x))))
+
+    tail_torque = {mech: rms(np.asarray(diag.wrench[mech])[win, fin, 0]) for mech in MECHANISMS}
+    tail_torque["spring"] = rms(np.asarray(diag.joint_spring)[win, noa])
+
+    return {
+        "diverged": False,
+        "speed_sim_m_s": speed,
+        "heading_window_rad": float(math.atan2(u[1], u[0])),
+        "joint_amplitude_rad": [f[0] for f in fits],
+        "joint_phase_cycles": [f[1] for f in fits],
+        "wave_joints": [j + 1 for j in joints],
+        "waves_per_segment": lag,
+        "wavelength_m": wavelength,
+        "link_lateral_amplitude_m": amp_links.tolist(),
+        "A_bar_over_l": a_bar / seg,
+        "U_over_lf": speed / (seg * freq),
+        "thrust_total_N": thrust_total,
+        "thrust_per_link_N": thrust_per_link,
+        "drag_thrust_per_link_N": thrust_per_link["drag"],
+        "tail_torque_rms_Nm": tail_torque,
+    }

@@ -1,0 +1,244 @@
+"""Figures (paper Figs. 4–7) and ``summary.md`` from a sweep's results folder — no simulation."""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+
+import numpy as np
+
+from .diagnostics import MECHANISMS
+
+PAPER = {
+    "fastest": {"noa": 6, "hm": "HM-4", "stiffness": "H", "speed_cm_s": 13.3, "speed_BL_s": 0.60},
+    "slowest": {"noa": 2, "hm": "HM-2", "stiffness": "H", "speed_cm_s": 4.32, "speed_BL_s": 0.37},
+    "wavelength_cm": 12.0,
+    "waves_per_segment": 0.25,
+    "balancing": {"HM-1": "drag", "HM-2": "drag (primary), added mass (secondary)",
+                  "HM-3": "pressure (caudal fin; primary)", "HM-4": "pressure (caudal fin; primary)"},
+}
+ST_ORDER = ("H", "M", "L")
+HM_ORDER = ("HM-1", "HM-2", "HM-3", "HM-4")
+MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "o", "HM-4": "o"}
+
+
+def load_cases(out) -> list:
+    out = Path(out)
+    files = sorted((out / "cases").glob("*.json"))
+    if not files:
+        raise FileNotFoundError(f"no case results in {out / 'cases'} (run `mubot-jax sweep --out {out}` first)")
+    cases = [json.loads(f.read_text()) for f in files]
+    key = lambda c: (c["case"]["noa"], ST_ORDER.index(c["case"]["stiffness"]), HM_ORDER.index(c["case"]["hm"]))
+    return sorted(cases, key=key)
+
+
+def _v(x):
+    return np.nan if x is None else float(x)
+
+
+def _label(c):
+    return f"{c['case']['hm'][-1]}{c['case']['stiffness']}"
+
+
+def _bar_by_noa(ax, cases, values, ylabel):
+    noas = sorted({c["case"]["noa"] for c in cases})
+    x, ticks, labels = 0, [], []
+    for n in noas:
+        sel = [(c, v) for c, v in zip(cases, values) if c["case"]["noa"] == n]
+        xs = np.arange(x, x + len(sel))
+        ax.bar(xs, [v for _, v in sel], label=f"NoA {n}")
+        ticks += list(xs)
+        labels += [_label(c) for c, _ in sel]
+        x += len(sel) + 1
+    ax.set_xticks(ticks)
+    ax.set_xticklabels(labels, rotation=90, fontsize=7)
+    ax.set_ylabel(ylabel)
+    ax.legend(fontsize=7)
+
+
+def _atomic_savefig(fig, path: Path):
+    import os
+    import tempfile
+
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".png", dir=path.parent)
+    os.close(fd)
+    try:
+        fig.savefig(tmp, dpi=120)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def write_figures(out, cases) -> list:
+    import matplotlib
+
+    matplotlib.use("Agg", force=False)
+    import matplotlib.pyplot as plt
+
+    out = Path(out)
+    figdir = out / "figures"
+    figdir.mkdir(parents=True, exist_ok=True)
+    written = []
+    S = [c["summary"] for c in cases]
+
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), constrained_layout=True)
+    _bar_by_noa(axs[0], cases, [_v(s["speed_cm_s"]) for s in S], "speed (cm/s)")
+    _bar_by_noa(axs[1], cases, [_v(s["speed_BL_s"]) for s in S], "speed (BL/s)")
+    fig.suptitle("Fig. 4: optimised forward speed (best repeat)")
+    _atomic_savefig(fig, figdir / "fig4_speed.png"); plt.close(fig); written.append("fig4_speed.png")
+
+    fig, axs = plt.subplots(2, 1, figsize=(9, 6), constrained_layout=True)
+    _bar_by_noa(axs[0], cases, [_v(s["wavelength_m"]) * 100 for s in S], "wavelength (cm)")
+    axs[0].axhline(PAPER["wavelength_cm"], color="k", ls="--", lw=0.8)
+    _bar_by_noa(axs[1], cases, [_v(s["waves_per_segment"]) for s in S], "waves per segment")
+    axs[1].axhline(PAPER["waves_per_segment"], color="k", ls="--", lw=0.8)
+    fig.suptitle("Fig. 5: wavelength of the optimised gaits (dashed: paper)")
+    _atomic_savefig(fig, figdir / "fig5_wavelength.png"); plt.close(fig); written.append("fig5_wavelength.png")
+
+    noas = sorted({c["case"]["noa"] for c in cases})
+    fig, axs = plt.subplots(2, len(noas), figsize=(4.5 * len(noas), 6.5), squeeze=False, constrained_layout=True)
+    for j, n in enumerate(noas):
+        sel = [c for c in cases if c["case"]["noa"] == n]
+        xs = np.arange(len(sel))
+        w = 0.8 / len(MECHANISMS)
+        for k, mech in enumerate(MECHANISMS):
+            vals = [_v((c["summary"]["thrust_total_N"] or {}).get(mech)) * 1e3 for c in sel]
+            axs[0, j].bar(xs + (k - 1.5) * w, vals, w, label=mech)
+        axs[0, j].axhline(0, color="k", lw=0.5)
+        axs[0, j].set_title(f"NoA {n}: thrust by mechanism")
+        axs[0, j].set_ylabel("mean thrust (mN)")
+        tmechs = ("added_mass", "drag", "spring")
+        w = 0.8 / len(tmechs)
+        for k, mech in enumerate(tmechs):
+            vals = [_v((c["summary"]["tail_torque_rms_Nm"] or {}).get(mech)) * 1e6 for c in sel]
+            axs[1, j].bar(xs + (k - 1) * w, vals, w, label=mech)
+        axs[1, j].set_title(f"NoA {n}: tail torque (RMS)")
+        axs[1, j].set_ylabel("torque about fin joint (µN·m)")
+        for ax in axs[:, j]:
+            ax.set_xticks(xs)
+            ax.set_xticklabels([_label(c) for c in sel], rotation=90, fontsize=7)
+            ax.legend(fontsize=6)
+    fig.suptitle("Fig. 6: thrust and tail torque by mechanism")
+    _atomic_savefig(fig, figdir / "fig6_thrust_torque.png"); plt.close(fig); written.append("fig6_thrust_torque.png")
+
+    sts = [s for s in ST_ORDER if any(c["case"]["stiffness"] == s for c in cases)]
+    fig, axs = plt.subplots(len(sts), len(noas), figsize=(4 * len(noas), 3 * len(sts)), squeeze=False,
+                            constrained_layout=True)
+    for i, st in enumerate(sts):
+        for j, n in enumerate(sorted(noas, reverse=True)):  # paper: NoA 6, 4, 2 left to right
+            ax = axs[i, j]
+            for c in cases:
+                if c["case"]["noa"] != n or c["case"]["stiffness"] != st:
+                    continue
+                d = c["summary"]["drag_thrust_per_link_N"] or []
+                hm = c["case"]["hm"]
+                ax.plot(range(len(d)), [_v(v) * 1e3 for v in d], marker=MARKERS[hm],
+                        mfc="none" if hm == "HM-3" else None, label=hm)
+            labels = ["H"] + ["B"] * (n - 1) + ["P", "T"]
+            ax.set_xticks(range(n + 2))
+            ax.set_xticklabels(labels)
+            ax.axhline(0, color="k", lw=0.5)
+            ax.set_title(f"NoA {n}, stiffness {st}", fontsize=9)
+            ax.set_ylabel("drag thrust (mN)")
+            ax.legend(fontsize=6)
+    fig.suptitle("Fig. 7: thrust from resistive drag along the body")
+    _atomic_savefig(fig, figdir / "fig7_drag_distribution.png"); plt.close(fig); written.append("fig7_drag_distribution.png")
+
+    fig, axs = plt.subplots(1, len(noas), figsize=(4.5 * len(noas), 3.5), squeeze=False, constrained_layout=True)
+    for j, n in enumerate(noas):
+        for c in cases:
+            if c["case"]["noa"] != n:
+                continue
+            for rp in c["repeats"]:
+                y = [_v(v) * 100 for v in rp["learning_curve"]["max_reward"]]
+                axs[0, j].plot(np.arange(1, len(y) + 1), y, lw=0.7)
+        axs[0, j].set_title(f"NoA {n}: max reward per update")
+        axs[0, j].set_xlabel("update")
+        axs[0, j].set_ylabel("cm/s")
+    _atomic_savefig(fig, figdir / "learning_curves.png"); plt.close(fig); written.append("learning_curves.png")
+    return written
+
+
+def _fmt(x, nd=3):
+    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
+
+
+def summary_markdown(out, cases) -> str:
+    out = Path(out)
+    try:
+        settings = json.loads((out / "settings.json").read_text())["settings"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        settings = {}
+    S = [c["summary"] for c in cases]
+    speeds = np.array([_v(s["speed_cm_s"]) for s in S])
+    lines = ["# Sweep summary", ""]
+    if settings:
+        lines += [f"Settings: NoA {settings.get('noa')}, stiffness {settings.get('stiffness')}, "
+                  f"HM {settings.get('hm')}, {settings.get('repeats')} repeats × {settings.get('updates')} updates × "
+                  f"{settings.get('rollouts')} rollouts (best {settings.get('elite')}), {settings.get('duration')} s swims, "
+                  f"reward on the last {settings.get('window')} s; e ≤ {settings.get('amplitude_max')} V, "
+                  f"f ∈ [{settings.get('frequency_min')}, {settings.get('frequency_max')}] Hz; seed {settings.get('seed')}.", ""]
+    lines += ["Speeds are those of the final EPHE mean gait of the best repeat per case.", "",
+              "## Headline numbers", "", "| quantity | this sweep | paper |", "| --- | --- | --- |"]
+    if np.any(np.isfinite(speeds)):
+        fi, si = int(np.nanargmax(speeds)), int(np.nanargmin(speeds))
+        for tag, i in (("fastest", fi), ("slowest", si)):
+            c, p = cases[i], PAPER[tag]
+            lines.append(f"| {tag} case | NoA {c['case']['noa']} {c['case']['hm']} {c['case']['stiffness']}: "
+                         f"{_fmt(S[i]['speed_cm_s'])} cm/s, {_fmt(S[i]['speed_BL_s'])} BL/s | "
+                         f"NoA {p['noa']} {p['hm']} {p['stiffness']}: {p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
+        for tag in ("fastest", "slowest"):
+            p = PAPER[tag]
+            match = [i for i, c in enumerate(cases) if (c["case"]["noa"], c["case"]["hm"], c["case"]["stiffness"]) ==
+                     (p["noa"], p["hm"], p["stiffness"])]
+            if match:
+                i = match[0]
+                lines.append(f"| paper's {tag} case (NoA {p['noa']} {p['hm']} {p['stiffness']}) | "
+                             f"{_fmt(S[i]['speed_cm_s'])} cm/s, {_fmt(S[i]['speed_BL_s'])} BL/s | "
+                             f"{p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
+    wl = np.array([_v(s["wavelength_m"]) for s in S]) * 100
+    wps = np.array([_v(s["waves_per_segment"]) for s in S])
+    lines.append(f"| wavelength, mean ± sd over cases | {_fmt(np.nanmean(wl))} ± {_fmt(np.nanstd(wl), 2)} cm | ≈ 12 cm |")
+    lines.append(f"| waves per segment | {_fmt(np.nanmean(wps))} ± {_fmt(np.nanstd(wps), 2)} | ≈ 0.25 |")
+    lines += ["", "## Which mechanism balances friction (largest positive mean thrust besides friction)", "",
+              "| HM | this sweep (cases where it is the largest) | paper |", "| --- | --- | --- |"]
+    for hm in HM_ORDER:
+        sel = [s for c, s in zip(cases, S) if c["case"]["hm"] == hm]
+        if not sel:
+            continue
+        counts = {}
+        for s in sel:
+            counts[s["balancing_mechanism"]] = counts.get(s["balancing_mechanism"], 0) + 1
+        txt = ", ".join(f"{k} ({v}/{len(sel)})" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"| {hm} | {txt} | {PAPER['balancing'][hm]} |")
+    lines += ["", "## All cases", "",
+              "| NoA | K̂b | HM | cm/s (best) | cm/s mean ± sd | BL/s | f Hz | λ cm | waves/seg | Ā/l | U/(lf) | "
+              + " | ".join(f"thrust {m} mN" for m in MECHANISMS) + " |",
+              "| " + " | ".join(["---"] * (11 + len(MECHANISMS))) + " |"]
+    for c, s in zip(cases, S):
+        th = s["thrust_total_N"] or {}
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | {_fmt(s['speed_cm_s'])} | "
+                     f"{_fmt(s['speed_cm_s_mean'])} ± {_fmt(s['speed_cm_s_std'], 2)} | {_fmt(s['speed_BL_s'])} | "
+                     f"{_fmt(s['frequency_Hz'])} | {_fmt(_v(s['wavelength_m']) * 100)} | {_fmt(s['waves_per_segment'])} | "
+                     f"{_fmt(s['A_bar_over_l'])} | {_fmt(s['U_over_lf'])} | "
+                     + " | ".join(_fmt(_v(th.get(m)) * 1e3) for m in MECHANISMS) + " |")
+    lines += ["", "Figures: `figures/fig4_speed.png`, `fig5_wavelength.png`, `fig6_thrust_torque.png`, "
+              "`fig7_drag_distribution.png`, `learning_curves.png`.", ""]
+    return "\n".join(lines)
+
+
+def write_report(out) -> dict:
+    """Redraw figures and ``summary.md`` of results folder ``out`` from its case JSONs."""
+    from .sweep import atomic_write_bytes
+
+    out = Path(out)
+    if not out.is_dir():
+        raise FileNotFoundError(f"results folder {out} does not exist")
+    cases = load_cases(out)
+    figs = write_figures(out, cases)
+    md = summary_markdown(out, cases)
+    atomic_write_bytes(out / "summary.md", md.encode())
+    return {"cases": len(cases), "figures": figs, "summary": str(out / "summary.md")}

@@ -1,0 +1,476 @@
+"""The paper's 36-case gait-optimisation sweep (Table I × 3 repeats × 40 EPHE updates), resumable.
+
+Python API::
+
+    from mubot_jax.sweep import SweepSettings, run_sweep
+    run_sweep(SweepSettings(), "results/sweep")            # the paper protocol
+    run_sweep(SweepSettings.quick(), "/tmp/q")             # < 1 minute smoke run
+
+Per NoA group, each EPHE update is ONE :func:`~mubot_jax.batch_rewards` call over every rollout
+of every selected case and repeat (``stack_models``: one model per rollout).  After every update
+the group's EPHE states and learning curves are checkpointed atomically; each update's PRNG key
+is derived from (seed, NoA, case, repeat, update index), so an interrupted run continues exactly
+where it stopped and gives bit-identical results.  Results-folder layout: docs/ephe.md.
+"""
+
+from __future__ import annotations
+
+import csv
+import dataclasses
+import hashlib
+import io
+import json
+import math
+import os
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import ephe
+from .analysis import analyze
+from .gait import Gait, vector_to_gait
+from .model import HYDRO_PRESETS, make_model, stack_models
+from .rollout import SimOptions, batch_rewards
+
+STIFFNESS_ORDER = ("H", "M", "L")
+HM_ORDER = ("HM-1", "HM-2", "HM-3", "HM-4")
+NOA_ORDER = (2, 4, 6)
+PAPER_AR, PAPER_CF, PAPER_CD = 2.0, 0.06, 2.25
+FORMAT_VERSION = 1
+_INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
+_UPDATE_TAG = 0x5A3D
+
+
+class SettingsMismatch(ValueError):
+    """The results folder was made with different settings."""
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepSettings:
+    """Everything that determines a sweep's results (stored as ``settings.json``)."""
+
+    noa: tuple = NOA_ORDER
+    stiffness: tuple = STIFFNESS_ORDER
+    hm: tuple = HM_ORDER
+    repeats: int = 3
+    updates: int = 40
+    rollouts: int = ephe.DEFAULT_ROLLOUTS
+    elite: int = ephe.DEFAULT_ELITE
+    duration: float = 6.0
+    window: float = 2.0
+    dt: float = 4.0e-3
+    seed: int = 0
+    ar: float = PAPER_AR
+    cf: float = PAPER_CF
+    cd: float = PAPER_CD
+    amplitude_max: float = ephe.AMPLITUDE_MAX
+    frequency_min: float = ephe.FREQUENCY_MIN
+    frequency_max: float = ephe.FREQUENCY_MAX
+    sigma_floor: float = ephe.SIGMA_FLOOR
+    negative_rewards: str = "shift"
+
+    def __post_init__(self):
+        noa = tuple(int(n) for n in self.noa)
+        if not noa or any(n < 1 for n in noa) or len(set(noa)) != len(noa):
+            raise ValueError(f"noa must be distinct integers >= 1, got {self.noa!r}")
+        object.__setattr__(self, "noa", noa)
+        st = tuple(str(s).strip().upper() for s in self.stiffness)
+        bad = [s for s in st if s not in STIFFNESS_ORDER]
+        if not st or bad or len(set(st)) != len(st):
+            raise ValueError(f"stiffness must be distinct values of H, M, L, got {self.stiffness!r}")
+        object.__setattr__(self, "stiffness", st)
+        hm = []
+        for h in self.hm:
+            h = str(h).strip().upper()
+            h = h if h.startswith("HM-") else "HM-" + h
+            if h not in HM_ORDER:
+                raise ValueError(f"hm must be among 1, 2, 3, 4 (HM-1..HM-4), got {self.hm!r}")
+            hm.append(h)
+        if not hm or len(set(hm)) != len(hm):
+            raise ValueError(f"hm must be distinct, got {self.hm!r}")
+        object.__setattr__(self, "hm", tuple(hm))
+        for name in ("repeats", "updates", "rollouts", "elite"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
+        self.options()  # validates duration/window/dt
+
+    @classmethod
+    def quick(cls, **overrides) -> "SweepSettings":
+        """A smoke preset (< 1 minute): NoA 2, 2 cases, 2 repeats, 2 updates × 8 rollouts, 1 s swims."""
+        base = dict(noa=(2,), stiffness=("H",), hm=("HM-3", "HM-4"), repeats=2, updates=2, rollouts=8,
+                    elite=4, duration=1.0, window=0.5)
+        base.update(overrides)
+        return cls(**base)
+
+    def options(self) -> SimOptions:
+        return SimOptions(dt=self.dt, duration=self.duration, window=self.window)
+
+    def ephe_config(self, noa: int) -> ephe.EPHEConfig:
+        return ephe.EPHEConfig(noa=noa, rollouts=self.rollouts, elite=self.elite,
+                               amplitude_max=self.amplitude_max, frequency_min=self.frequency_min,
+                               frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
+                               negative_rewards=self.negative_rewards)
+
+    def cases(self):
+        return [(s, h) for s in self.stiffness for h in self.hm]
+
+    def to_dict(self) -> dict:
+        d = dataclasses.asdict(self)
+        d = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        d["dtype"] = jnp.dtype(jnp.result_type(float)).name
+        d["format"] = FORMAT_VERSION
+        return d
+
+
+def settings_hash(d: dict) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ---- atomic files --------------------------------------------------------------------------------
+
+
+def atomic_write_bytes(path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        try:
+            os.unlink(tmp)
+        except FileNotFoundError:
+            pass
+        raise
+    try:  # make the rename durable
+        dfd = os.open(path.parent, os.O_RDONLY)
+        try:
+            os.fsync(dfd)
+        finally:
+            os.close(dfd)
+    except OSError:
+        pass
+
+
+def _clean(x):
+    """JSON-ready: NaN/inf → None, numpy → Python."""
+    if isinstance(x, dict):
+        return {k: _clean(v) for k, v in x.items()}
+    if isinstance(x, (list, tuple)):
+        return [_clean(v) for v in x]
+    if isinstance(x, np.ndarray):
+        return _clean(x.tolist())
+    if isinstance(x, (np.floating, float)):
+        x = float(x)
+        return x if math.isfinite(x) else None
+    if isinstance(x, (np.integer,)):
+        return int(x)
+    if isinstance(x, np.bool_):
+        return bool(x)
+    return x
+
+
+def atomic_write_json(path, obj) -> None:
+    atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=False) + "\n").encode())
+
+
+# ---- settings / checkpoints ---------------------------------------------------------------------
+
+
+def check_settings(out: Path, settings: SweepSettings) -> dict:
+    """Create ``settings.json`` or refuse a folder made with different settings."""
+    d = settings.to_dict()
+    d_hash = settings_hash(d)
+    path = out / "settings.json"
+    if path.exists():
+        try:
+            old = json.loads(path.read_text())
+        except (OSError, json.JSONDecodeError) as exc:
+            raise SettingsMismatch(f"{path} is unreadable ({exc}); use another --out folder") from None
+        old_settings = old.get("settings", {})
+        if old.get("hash") != d_hash or old_settings != d:
+            diff = sorted(k for k in set(d) | set(old_settings) if d.get(k) != old_settings.get(k))
+            raise SettingsMismatch(
+                f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}); "
+                "rerun with the same options or use another --out folder"
+            )
+        return d
+    elif out.exists() and any(out.iterdir()):
+        raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
+    atomic_write_json(path, {"hash": d_hash, "settings": d})
+    return d
+
+
+def _checkpoint_path(out: Path, noa: int) -> Path:
+    return out / "checkpoints" / f"noa{noa}.npz"
+
+
+def _save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys) -> None:
+    buf = io.BytesIO()
+    arrays = {f"state_{f.name}": np.asarray(getattr(states, f.name)) for f in dataclasses.fields(states)}
+    arrays.update({f"curve_{k}": np.asarray(v) for k, v in curves.items()})
+    np.savez(buf, updates_done=np.asarray(done), search_keys=np.asarray(keys), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def _load_checkpoint(path: Path):
+    with np.load(path) as z:
+        states = ephe.EPHEState(**{f.name: jnp.asarray(z[f"state_{f.name}"]) for f in dataclasses.fields(ephe.EPHEState)})
+        curves = {k[len("curve_"):]: z[k].copy() for k in z.files if k.startswith("curve_")}
+        return states, curves, int(z["updates_done"]), z["search_keys"].copy()
+
+
+# ---- one NoA group -------------------------------------------------------------------------------
+
+
+def case_name(noa: int, stiffness: str, hm: str) -> str:
+    return f"noa{noa}_{stiffness}_{hm}"
+
+
+def case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
+    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=settings.ar, cf=settings.cf, cd=settings.cd)
+
+
+def _search_keys(settings: SweepSettings, noa: int):
+    """Per search (case-major, repeat-minor) base keys, from (seed, NoA, case code, repeat) only,
+    so a case's stream does not depend on which other cases are selected."""
+    base = jax.random.fold_in(jax.random.PRNGKey(settings.seed), noa)
+    keys, init_keys = [], []
+    for s, h in settings.cases():
+        code = STIFFNESS_ORDER.index(s) * len(HM_ORDER) + HM_ORDER.index(h)
+        for r in range(settings.repeats):
+            keys.append(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(base, _UPDATE_TAG), code), r))
+            # common random initial conditions: repeat r starts from the same η in every case of a NoA
+            init_keys.append(jax.random.fold_in(jax.random.fold_in(base, _INIT_TAG), r))
+    return np.stack([np.asarray(k) for k in keys]), np.stack([np.asarray(k) for k in init_keys])
+
+
+def _group_models(settings: SweepSettings, noa: int):
+    models = [case_model(settings, noa, s, h) for s, h in settings.cases()]
+    stacked = stack_models(models)
+    per = settings.repeats * settings.rollouts
+    return models, jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0), stacked)
+
+
+def _update_keys(search_keys, u: int):
+    return jax.vmap(lambda k: jax.random.fold_in(k, u))(jnp.asarray(search_keys))
+
+
+def _run_group(settings, out, noa, pbar, budget, callback):
+    """Run/continue the EPHE updates of one NoA group.  Returns (rollouts done, stopped?)."""
+    cfg = settings.ephe_config(noa)
+    opts = settings.options()
+    s_count = len(settings.cases()) * settings.repeats
+    m = settings.rollouts
+    path = _checkpoint_path(out, noa)
+    search_keys, init_keys = _search_keys(settings, noa)
+    if path.exists():
+        states, curves, done, saved_keys = _load_checkpoint(path)
+        if saved_keys.shape != search_keys.shape or not np.array_equal(saved_keys, search_keys):
+            raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
+    else:
+        states = ephe.batch_init(jnp.asarray(init_keys), cfg)
+        curves = {k: np.full((settings.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
+        curves["n_invalid"] = np.zeros((settings.updates, s_count), np.int64)
+        done = 0
+        _save_checkpoint(path, states, curves, done, search_keys)
+    if done >= settings.updates:
+        return 0, False
+    _, models = _group_models(settings, noa)
+    n_roll = 0
+    for u in range(done, settings.updates):
+        if budget is not None and budget[0] <= 0:
+            return n_roll, True
+        z, gamma = ephe.batch_ask(states, _update_keys(search_keys, u), cfg)
+        gaits = vector_to_gait(gamma.reshape(s_count * m, cfg.dim))
+        rewards = batch_rewards(models, gaits, opts).reshape(s_count, m)
+        states, info = ephe.batch_tell(states, z, rewards, cfg)
+        curves["mean_reward"][u] = np.asarray(info["mean_reward"])
+        curves["max_reward"][u] = np.asarray(info["max_reward"])
+        curves["n_invalid"][u] = np.asarray(info["n_invalid"])
+        _save_checkpoint(path, states, curves, u + 1, search_keys)
+        n_roll += s_count * m
+        if pbar is not None:
+            pbar.update(1)
+            pbar.set_postfix(noa=noa, best=f"{np.nanmax(curves['max_reward'][u]) * 100:.2f}cm/s")
+        if budget is not None:
+            budget[0] -= 1
+        if callback is not None:
+            callback(noa, u)
+    return n_roll, False
+
+
+# ---- finalisation: per-case analyses, JSON, CSV --------------------------------------------------
+
+
+def _gait_dict(gamma, noa):
+    g = vector_to_gait(jnp.asarray(gamma))
+    return {"amplitude_V": np.asarray(g.amplitude).tolist(), "phase_cycles": np.asarray(g.phase).tolist(),
+            "frequency_Hz": float(np.asarray(g.frequency)), "gamma": np.asarray(gamma).tolist()}
+
+
+def _balancing(thrust: dict):
+    others = {k: v for k, v in thrust.items() if k != "friction" and v is not None}
+    if not others:
+        return None
+    return max(others, key=lambda k: others[k])
+
+
+def _finalize_group(settings, out, noa):
+    cfg = settings.ephe_config(noa)
+    opts = settings.options()
+    states, curves, done, _ = _load_checkpoint(_checkpoint_path(out, noa))
+    assert done == settings.updates
+    models, stacked = _group_models(settings, noa)
+    R, m = settings.repeats, settings.rollouts
+    s_count = len(models) * R
+    gam_mean = np.asarray(ephe.to_gait_vector(states.mean, cfg))  # (S, D)
+    gam_best = np.asarray(ephe.to_gait_vector(states.best_z, cfg))
+    # exact reward of each final mean gait; padded to the update batch size (one compiled shape)
+    pad = np.repeat(gam_mean, m, axis=0)
+    final = np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+    rows = []
+    for c, ((s, h), model) in enumerate(zip(settings.cases(), models)):
+        bl = float(model.body_length)
+        reps = []
+        for r in range(R):
+            i = c * R + r
+            g = vector_to_gait(jnp.asarray(gam_mean[i]))
+            gait = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
+            a = analyze(model, gait, opts)
+            speed = float(final[i])
+            if a.get("U_over_lf") is not None and not a.get("diverged"):
+                a["U_over_lf"] = speed / (float(model.segment_length) * float(gait.frequency))
+            reps.append({
+                "repeat": r,
+                "best_gait": _gait_dict(gam_mean[i], noa),
+                "final_speed_m_s": speed,
+                "final_speed_cm_s": speed * 100,
+                "final_speed_BL_s": speed / bl,
+                "best_sampled": {"gait": _gait_dict(gam_best[i], noa), "reward_m_s": float(np.asarray(states.best_reward)[i])},
+                "final_sigma": np.asarray(states.std[i]).tolist(),
+                "n_invalid": int(np.asarray(states.n_invalid)[i]),
+                "learning_curve": {k: curves[k][:, i].tolist() for k in ("mean_reward", "max_reward", "n_invalid")},
+                "analysis": a,
+            })
+        speeds = np.array([rp["final_speed_m_s"] for rp in reps])
+        best = int(np.nanargmax(np.where(np.isfinite(speeds), speeds, -np.inf))) if np.any(np.isfinite(speeds)) else 0
+        ab = reps[best]["analysis"]
+        summary = {
+            "best_repeat": best,
+            "speed_cm_s": reps[best]["final_speed_cm_s"],
+            "speed_BL_s": reps[best]["final_speed_BL_s"],
+            "speed_cm_s_mean": float(np.nanmean(speeds) * 100),
+            "speed_cm_s_std": float(np.nanstd(speeds) * 100),
+            "wavelength_m": ab.get("wavelength_m"),
+            "waves_per_segment": ab.get("waves_per_segment"),
+            "A_bar_over_l": ab.get("A_bar_over_l"),
+            "U_over_lf": ab.get("U_over_lf"),
+            "frequency_Hz": reps[best]["best_gait"]["frequency_Hz"],
+            "thrust_total_N": ab.get("thrust_total_N"),
+            "tail_torque_rms_Nm": ab.get("tail_torque_rms_Nm"),
+            "drag_thrust_per_link_N": ab.get("drag_thrust_per_link_N"),
+            "balancing_mechanism": _balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
+        }
+        ca, cp = HYDRO_PRESETS[h]
+        record = {
+            "case": {"name": case_name(noa, s, h), "noa": noa, "stiffness": s, "hm": h, "ca": ca, "cp": cp,
+                     "k_hat_nmm": float(model.normalized_stiffness_nmm), "ar": settings.ar, "cf": settings.cf,
+                     "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl},
+            "settings": settings.to_dict(),
+            "summary": summary,
+            "repeats": reps,
+        }
+        atomic_write_json(out / "cases" / f"{case_name(noa, s, h)}.json", record)
+        for rp in reps:
+            a = rp["analysis"]
+            rows.append({
+                "noa": noa, "stiffness": s, "hm": h, "repeat": rp["repeat"],
+                "speed_cm_s": rp["final_speed_cm_s"], "speed_BL_s": rp["final_speed_BL_s"],
+                "frequency_Hz": rp["best_gait"]["frequency_Hz"],
+                "amplitude_V": " ".join(f"{v:.4g}" for v in rp["best_gait"]["amplitude_V"]),
+                "phase_cycles": " ".join(f"{v:.4g}" for v in rp["best_gait"]["phase_cycles"]),
+                "wavelength_cm": (a.get("wavelength_m") or float("nan")) * 100,
+                "waves_per_segment": a.get("waves_per_segment"),
+                "A_bar_over_l": a.get("A_bar_over_l"), "U_over_lf": a.get("U_over_lf"),
+                **{f"thrust_{k}_mN": v * 1e3 for k, v in (a.get("thrust_total_N") or {}).items()},
+                **{f"tail_torque_{k}_uNm": v * 1e6 for k, v in (a.get("tail_torque_rms_Nm") or {}).items()},
+                "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
+            })
+    return rows
+
+
+def write_csv(path, rows) -> None:
+    keys = []
+    for r in rows:
+        keys += [k for k in r if k not in keys]
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
+    w.writeheader()
+    for r in rows:
+        w.writerow({k: ("" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
+                        (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in r.items()})
+    atomic_write_bytes(path, buf.getvalue().encode())
+
+
+def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True, report: bool = True,
+              stop_after_updates: int | None = None, callback=None, log=sys.stderr) -> dict:
+    """Run (or continue) a sweep into ``out``.  Returns a dict with ``complete`` and timing.
+
+    ``stop_after_updates``: stop (after checkpointing) once this many updates ran in this call —
+    a test hook that simulates an interruption.  ``callback(noa, update)`` runs after each update's
+    checkpoint (raising in it interrupts the sweep; rerunning continues).
+    """
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    check_settings(out, settings)
+    n_groups = len(settings.noa)
+    done0 = 0
+    for noa in settings.noa:
+        p = _checkpoint_path(out, noa)
+        if p.exists():
+            done0 += _load_checkpoint(p)[2]
+    pbar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        pbar = tqdm(total=settings.updates * n_groups, initial=done0, desc="EPHE updates", unit="upd",
+                    file=log, dynamic_ncols=True)
+    budget = None if stop_after_updates is None else [int(stop_after_updates)]
+    t0 = time.perf_counter()
+    n_roll = 0
+    try:
+        for noa in settings.noa:
+            n, stopped = _run_group(settings, out, noa, pbar, budget, callback)
+            n_roll += n
+            if stopped:
+                return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
+    finally:
+        if pbar is not None:
+            pbar.close()
+    t_opt = time.perf_counter() - t0
+    rows = []
+    for noa in settings.noa:
+        rows += _finalize_group(settings, out, noa)
+    write_csv(out / "results.csv", rows)
+    if report:
+        from .report import write_report
+
+        write_report(out)
+    wall = time.perf_counter() - t0
+    rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
+    if log is not None:
+        print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, "
+              f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)", file=log)
+    return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows)}
