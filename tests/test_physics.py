@@ -1,0 +1,304 @@
+"""Physics checks of the core that no hard-coded output can fake (float64, see conftest.py).
+
+Conservation laws, an independent Lagrangian derivation of the equations of motion, symmetries,
+the energy budget, convergence order, gradients against finite differences and batch = loop.
+Small chains (NoA 1–3) and short swims keep the compile count low; the physics is the same code
+for any NoA.
+"""
+
+from __future__ import annotations
+
+import math
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mubot_jax as mj
+from mubot_jax import dynamics, hydro
+from mubot_jax.model import joint_stiffnesses, link_constants
+from mubot_jax.rollout import link_frames
+
+NOA = 2
+# One options object per purpose so each (model statics, options) pair compiles once.
+STIFF = mj.SimOptions(dt=1e-4, duration=6.0, window=1.0, save_every=100)  # vacuum: stiff fin mode
+FAST = mj.SimOptions(dt=1e-3, duration=2.0, window=1.0, save_every=1)
+
+
+def vacuum(noa=NOA, **kw):
+    return mj.make_model(noa, "H", None, ca=0.0, cp=0.0, cf=0.0, cd=0.0, back_emf_constant=0.0, **kw)
+
+
+def deformed(model, angles=(0.3, -0.25, 0.4, -0.2)):
+    return mj.rest_state(model, joint_angles=np.resize(np.asarray(angles), model.n_joints))
+
+
+def zero_gait(noa=NOA):
+    return mj.make_gait(np.zeros(noa), np.zeros(noa), 2.0)
+
+
+def drive(noa=NOA, amp=4.0, f=2.0):
+    return mj.travelling_wave_gait(noa, amplitude=amp, frequency=f)
+
+
+def rel_drift(x):
+    x = np.asarray(x)
+    return float(np.max(np.abs(x - x[0])) / np.max(np.abs(x)))
+
+
+# ---- an independent derivation: Lagrangian mechanics in world coordinates ------------------------
+
+
+def lagrangian_accelerations(model, gait, t, q, qd):
+    """q̈ from the Euler–Lagrange equations, M(q) q̈ = Q − (∂²T/∂q̇∂q) q̇ + ∂T/∂q − ∂V/∂q.
+
+    T is written from world-frame kinematics (jvp of the link polyline), with Lighthill's fluid
+    kinetic energy ½∫m̄ w² ds per link; the fluid wrenches (pressure, friction, drag) and joint
+    torques enter as generalised forces by virtual power.  Shares no code with the ABA except
+    the link polyline and the per-link force laws.
+    """
+    links = link_constants(model)
+    stiff = joint_stiffnesses(model)
+    n = q.shape[0]
+
+    def frames(q):
+        (px, py, ex, ey), _ = link_frames(links, tuple(q[i] for i in range(n)))
+        return jnp.stack(px), jnp.stack(py), jnp.stack(ex), jnp.stack(ey)
+
+    def link_vel(q, qd):
+        (px, py, ex, ey), (dpx, dpy, dex, dey) = jax.jvp(frames, (q,), (qd,))
+        omega = ex * dey - ey * dex  # θ̇ = e × ė
+        u = dpx * ex + dpy * ey
+        v = -dpx * ey + dpy * ex
+        return omega, u, v
+
+    def kinetic(q, qd):
+        omega, u, v = link_vel(q, qd)
+        total = 0.0
+        for i in range(len(links.length)):
+            m, c, ic, mbar, L = links.mass[i], links.com[i], links.inertia_com[i], links.mbar[i], links.length[i]
+            total += 0.5 * m * (u[i] ** 2 + (v[i] + c * omega[i]) ** 2) + 0.5 * ic * omega[i] ** 2
+            total += 0.5 * mbar * (L * v[i] ** 2 + L**2 * v[i] * omega[i] + L**3 * omega[i] ** 2 / 3.0)
+        return total
+
+    def potential(q):
+        return sum(0.5 * k * q[3 + j] ** 2 for j, k in enumerate(stiff))
+
+    # Q_fluid = J(q)ᵀ F with J the map q̇ -> link velocities: differentiate the virtual power.
+    omega, u, v = link_vel(q, qd)
+    wrenches = []
+    for i in range(len(links.length)):
+        fp = hydro.pressure_force(links.pressure[i], links.length[i], omega[i], v[i])
+        ff = hydro.friction_force(links.friction[i], u[i])
+        td, fd = hydro.drag_wrench(links.drag[i], links.quad_s[i], links.quad_w[i], omega[i], v[i])
+        wrenches.append((td, fp + ff, fd))
+
+    def virtual_power(qdv):
+        om, uu, vv = link_vel(q, qdv)
+        return sum(w[0] * om[i] + w[1] * uu[i] + w[2] * vv[i] for i, w in enumerate(wrenches))
+
+    q_fluid = jax.grad(virtual_power)(jnp.zeros_like(qd))
+    params = dynamics.step_params(model, gait)
+    _, _, actuator = dynamics.joint_torques(params, t, tuple(q[3:]), tuple(qd[3:]))
+    q_joint = jnp.concatenate([jnp.zeros(3), jnp.stack(actuator), jnp.zeros(1)])  # fin: passive
+    mass = jax.hessian(kinetic, argnums=1)(q, qd)
+    dT_dq = jax.grad(kinetic, argnums=0)(q, qd)
+    mixed = jax.jacfwd(jax.grad(kinetic, argnums=1), argnums=0)(q, qd)
+    rhs = q_joint + q_fluid - mixed @ qd + dT_dq - jax.grad(potential)(q)
+    return jnp.linalg.solve(mass, rhs)
+
+
+@pytest.mark.parametrize("hm", ["HM-1", "HM-3"])
+def test_articulated_body_matches_lagrangian(hm):
+    """The O(n) ABA (with added mass in the inertia) solves the same equations as Lagrange's."""
+    rng = np.random.default_rng(1)
+    model = mj.make_model(3, "M", hm)
+    gait = mj.make_gait(rng.uniform(1, 5, 3), rng.uniform(0, 1, 3), 1.7)
+    for _ in range(3):
+        q = jnp.asarray(np.concatenate([rng.normal(0, 0.05, 2), rng.uniform(-3, 3, 1), rng.normal(0, 0.5, 4)]))
+        qd = jnp.asarray(np.concatenate([rng.normal(0, 0.1, 2), rng.normal(0, 2, 5)]))
+        t = float(rng.uniform(0, 1))
+        params = dynamics.step_params(model, gait)
+        aba = jnp.stack(dynamics.accelerations(params, t, tuple(q), tuple(qd)))
+        ref = lagrangian_accelerations(model, gait, t, q, qd)
+        np.testing.assert_allclose(aba, ref, rtol=1e-9, atol=1e-9 * float(jnp.max(jnp.abs(ref))))
+
+
+# ---- conservation laws ---------------------------------------------------------------------------
+
+
+def test_vacuum_energy_conserved():
+    """Ca = Cp = Cf = Cd = 0, no back-EMF, no voltage, springs on: energy is constant."""
+    model = vacuum()
+    traj = mj.simulate(model, zero_gait(), options=STIFF, state=deformed(model))
+    d = mj.diagnose(model, zero_gait(), traj)
+    energy = d.mechanical_energy
+    assert float(jnp.max(d.kinetic_body)) > 0.1 * float(energy[0])  # it really moves
+    drift = rel_drift(energy)
+    print(f"vacuum energy drift over 6 s at dt={STIFF.dt}: {drift:.2e}")
+    assert drift < 1e-5
+
+
+def test_vacuum_momentum_conserved_under_voltage():
+    """Internal actuator torques cannot change the chain's linear or angular momentum."""
+    model = vacuum()
+    opts = mj.SimOptions(dt=1e-4, duration=2.0, window=1.0, save_every=100)
+    traj = mj.simulate(model, drive(), options=opts)
+    d = mj.diagnose(model, drive(), traj)
+    scale_p = float(jnp.max(jnp.sqrt(d.kinetic_body * 2 * sum(link_constants(model).mass))))
+    assert scale_p > 1e-5
+    # round-off level: ~1e-9 of the momentum the links carry individually
+    assert float(jnp.max(jnp.abs(d.momentum_body))) < 1e-8 * scale_p
+    assert float(jnp.max(jnp.abs(traj.com - traj.com[0]))) < 1e-9  # COM stays put (started at rest)
+    ang_scale = scale_p * model.body_length
+    assert float(jnp.max(jnp.abs(d.angular_momentum_body - d.angular_momentum_body[0]))) < 1e-8 * ang_scale
+
+
+def test_reactive_only_conserves_energy_and_impulse():
+    """Cp = Cf = Cd = 0, back-EMF off: body + fluid KE + springs constant (no voltage), and the
+    body + added-mass impulse constant (with voltage) — Kirchhoff's laws for the chain."""
+    model = mj.make_model(NOA, "H", None, ca=1.0, cp=0.0, cf=0.0, cd=0.0, back_emf_constant=0.0)
+    fine = mj.SimOptions(dt=1.25e-4, duration=2.0, window=1.0, save_every=8)
+    traj = mj.simulate(model, zero_gait(), options=fine, state=deformed(model))
+    d = mj.diagnose(model, zero_gait(), traj)
+    assert float(jnp.max(d.kinetic_fluid)) > float(jnp.max(d.kinetic_body))  # fluid matters
+    drift = rel_drift(d.mechanical_energy)
+    print(f"reactive-only energy drift over 2 s at dt={fine.dt}: {drift:.2e}")
+    assert drift < 1e-6
+    traj = mj.simulate(model, drive(), options=FAST)
+    d = mj.diagnose(model, drive(), traj)
+    impulse = d.momentum_body + d.impulse_fluid
+    scale = float(jnp.max(jnp.abs(d.impulse_fluid)))
+    assert scale > 1e-6
+    assert float(jnp.max(jnp.abs(impulse))) < 1e-5 * scale  # RK4 truncation at dt=1 ms: ~2.5e-6
+    # the body alone is NOT conserved (so the check above is not vacuous)
+    assert float(jnp.max(jnp.abs(d.momentum_body))) > 1e-2 * scale
+
+
+def test_energy_budget_closes():
+    """All mechanisms on: ΔE_mech = ∫ (actuator + pressure + friction + drag power) dt, and the
+    electrical power splits into Joule loss and mechanical power (Eq. 1)."""
+    model = mj.make_model(NOA, "H", "HM-3")
+    traj = mj.simulate(model, drive(), options=FAST)
+    d = mj.diagnose(model, drive(), traj)
+    t = np.asarray(traj.t)
+    power = np.asarray(d.actuator_power + d.fluid_power["pressure"] + d.fluid_power["friction"] + d.fluid_power["drag"])
+    work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
+    e = np.asarray(d.mechanical_energy)
+    gross = np.cumsum(np.abs(power))[-1] * FAST.dt
+    err = np.max(np.abs(e - e[0] - work)) / gross
+    print(f"energy budget residual / gross work: {err:.2e}")
+    assert err < 1e-4
+    # the added-mass power is exactly what the fluid KE takes, P_add = −dT_f/dt, pointwise
+    # (dT_f/dt by jvp along the equations of motion at states of the swim)
+    from mubot_jax.diagnostics import _sample
+
+    params = dynamics.step_params(model, drive())
+    for i in (50, 700, 1900):
+        q, qd, ti = traj.q[i], traj.qd[i], traj.t[i]
+        qdd = jnp.stack(dynamics.accelerations(params, ti, tuple(q), tuple(qd)))
+        _, dtf = jax.jvp(lambda a, b: _sample(model, drive(), params, ti, a, b).kinetic_fluid, (q, qd), (qd, qdd))
+        np.testing.assert_allclose(d.fluid_power["added_mass"][i], -dtf, rtol=1e-10)
+    np.testing.assert_allclose(d.electrical_power, d.joule_power + d.actuator_power, rtol=1e-10, atol=1e-15)
+
+
+# ---- symmetries and limits -----------------------------------------------------------------------
+
+
+def test_rotation_and_translation_invariance():
+    model = mj.make_model(NOA, "H", "HM-4")
+    base = mj.simulate(model, drive(), options=FAST)
+    a = 0.7
+    rot = np.array([[math.cos(a), -math.sin(a)], [math.sin(a), math.cos(a)]])
+    shift = np.array([0.1, -0.2])
+    moved = mj.simulate(model, drive(), options=FAST, state=mj.rest_state(model, heading=a, position=tuple(shift)))
+    np.testing.assert_allclose(moved.com, base.com @ rot.T + shift, atol=1e-10)
+    np.testing.assert_allclose(moved.q[:, 2], base.q[:, 2] + a, atol=1e-10)
+    np.testing.assert_allclose(moved.q[:, 3:], base.q[:, 3:], atol=1e-10)
+    r0 = mj.reward(model, drive(), options=FAST)
+    r1 = mj.reward(model, drive(), options=FAST, state=mj.rest_state(model, heading=a, position=tuple(shift)))
+    np.testing.assert_allclose(r1, r0, rtol=1e-9)
+
+
+def test_negated_voltage_mirrors_swim():
+    model = mj.make_model(NOA, "M", "HM-3")
+    g = drive()
+    neg = mj.Gait(amplitude=-np.asarray(g.amplitude), phase=g.phase, frequency=g.frequency)
+    a = mj.simulate(model, g, options=FAST)
+    b = mj.simulate(model, neg, options=FAST)
+    mirror = np.array([1, -1, -1] + [-1] * model.n_joints)
+    np.testing.assert_allclose(b.q, a.q * mirror, atol=1e-10)
+    np.testing.assert_allclose(mj.reward(model, neg, options=FAST), mj.reward(model, g, options=FAST), rtol=1e-9)
+    assert float(np.max(np.abs(a.q[:, 1]))) > 1e-5  # the swim is not trivially on the axis
+
+
+def test_zero_voltage_from_rest_is_still():
+    model = mj.make_model(NOA, "L", "HM-4")
+    traj = mj.simulate(model, zero_gait(), options=FAST)
+    assert np.all(np.asarray(traj.q) == 0.0) and np.all(np.asarray(traj.qd) == 0.0)
+
+
+def test_swims_forward_with_thrust():
+    """A travelling wave from head to tail propels the robot head-first (sign of the model)."""
+    model = mj.make_model(NOA, "H", "HM-4")
+    assert float(mj.reward(model, drive(amp=5.0, f=2.5), options=FAST)) > 0.01  # > 1 cm/s
+
+
+# ---- numerics ------------------------------------------------------------------------------------
+
+
+def test_rk4_convergence_order():
+    """Error vs a fine reference falls like dt⁴ (RK4) and dt² (midpoint)."""
+    model = mj.make_model(1, "H", "HM-3")
+    g = mj.make_gait([5.0], [0.0], 2.5)
+    state = deformed(model)
+
+    def final(dt, method):
+        opts = mj.SimOptions(dt=dt, duration=0.4, window=0.2, method=method, save_every=int(round(0.4 / dt)))
+        return np.asarray(mj.simulate(model, g, options=opts, state=state).q[-1])
+
+    ref = final(1.25e-4, "rk4")
+    for method, expected, dts in (("rk4", 4.0, [4e-3, 2e-3, 1e-3]), ("rk2", 2.0, [1e-3, 5e-4, 2.5e-4])):
+        err = [np.max(np.abs(final(dt, method) - ref)) for dt in dts]
+        slope = np.polyfit(np.log(dts), np.log(err), 1)[0]
+        print(f"{method}: errors {err}, order {slope:.2f}")
+        assert abs(slope - expected) < 0.4
+
+
+def test_drag_quadrature_order():
+    """Gauss–Legendre drag vs the closed form: converges with n (|w|w is C¹ at the zero crossing)."""
+    rng = np.random.default_rng(0)
+    L = 0.0274
+    omega = rng.uniform(-20, 20, 200)
+    v = rng.uniform(-0.3, 0.3, 200)
+    exact = hydro.drag_wrench_exact(1.0, L, omega, v)
+    errs = []
+    for n in (1, 2, 4, 8, 16):
+        nodes, weights = np.polynomial.legendre.leggauss(n)
+        s = tuple(0.5 * L * (1 + x) for x in nodes)
+        w = tuple(0.5 * L * x for x in weights)
+        approx = hydro.drag_wrench(1.0, s, w, omega, v)
+        scale = np.max(np.abs(exact[1]))
+        errs.append(max(np.max(np.abs(approx[1] - exact[1])) / scale, np.max(np.abs(approx[0] - exact[0])) / (scale * L)))
+    print("drag quadrature relative errors n=1,2,4,8,16:", errs)
+    assert all(b < a for a, b in zip(errs, errs[1:]))
+    assert errs[2] < 2e-3  # the default n_quad=4
+    slope = np.polyfit(np.log([4, 8, 16]), np.log(errs[2:]), 1)[0]
+    assert slope < -2.5  # at least third order in 1/n
+
+
+def test_batch_equals_loop():
+    model = mj.make_model(NOA, "H", "HM-2")
+    rng = np.random.default_rng(3)
+    amps = rng.uniform(0, 5, (3, NOA))
+    phases = rng.uniform(0, 1, (3, NOA))
+    freqs = rng.uniform(0.5, 2.5, 3)
+    batch = mj.batch_rewards(model, mj.Gait(jnp.asarray(amps), jnp.asarray(phases), jnp.asarray(freqs)), FAST)
+    loop = [float(mj.reward(model, mj.make_gait(a, p, f), options=FAST)) for a, p, f in zip(amps, phases, freqs)]
+    np.testing.assert_allclose(batch, loop, rtol=1e-10, atol=1e-14)
+    # one model per rollout gives the same as separate models
+    models = [mj.make_model(NOA, "H", hm) for hm in ("HM-1", "HM-3", "HM-4")]
+    batch = mj.batch_rewards(mj.stack_models(models), mj.Gait(jnp.asarray(amps), jnp.asarray(phases), jnp.asarray(freqs)), FAST)
+    loop = [float(mj.reward(m, mj.make_gait(a, p, f), options=FAST)) for m, a, p, f in zip(models, amps, phases, freqs)]
+    np.testing.assert_allclose(batch, loop, rtol=1e-10, atol=1e-14)
