@@ -1,0 +1,121 @@
+"""Cost of a reward gradient vs the forward reward: time ratio (goal <= 5) and memory.
+
+    python benchmarks/grad_cost.py                       # NoA 4, HM-3, H, 6 s swim (issue #4)
+    python benchmarks/grad_cost.py --noa 2 --duration 1 --variants chunks,none
+
+For each variant it compiles (ahead of time, timed), reads ``Compiled.memory_analysis()`` (temp
+buffer = XLA's peak scratch for that call, which is where reverse-mode residuals live), then times
+``--repeats`` calls (median, after one warm call).  Variants:
+
+* ``forward``     — ``mj.reward`` (the library's fori_loop rollout), the baseline of every ratio;
+* ``chunks``      — ``gradients.reward_and_grad``: √N chunks, each chunk and each step checkpointed;
+* ``chunks-noremat`` — √N chunks checkpointed, steps inside a chunk not;
+* ``none``        — plain scan, no checkpointing (stores every step's intermediates).
+
+Ratios are gradient time ÷ forward time at the same batch (``--batch``).  Also prints the process's
+peak RSS (``resource.getrusage``), which includes compilation.
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import resource
+import statistics
+import sys
+import time
+
+sys.path.insert(0, os.path.dirname(__file__))
+
+import jax  # noqa: E402
+import jax.numpy as jnp  # noqa: E402
+import numpy as np  # noqa: E402
+
+import mubot_jax as mj  # noqa: E402
+from mubot_jax import gradients, rollout  # noqa: E402
+from _machine import banner  # noqa: E402
+
+
+def _rss_mib():
+    return resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024.0
+
+
+def _mem(compiled):
+    try:
+        m = compiled.memory_analysis()
+        return {"temp": m.temp_size_in_bytes, "arg": m.argument_size_in_bytes, "out": m.output_size_in_bytes}
+    except Exception:  # noqa: BLE001 - backends without memory analysis
+        return None
+
+
+def main(argv=None):
+    p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    p.add_argument("--noa", type=int, default=4)
+    p.add_argument("--hm", default="HM-3")
+    p.add_argument("--stiffness", default="H")
+    p.add_argument("--duration", type=float, default=6.0)
+    p.add_argument("--window", type=float, default=2.0)
+    p.add_argument("--dt", type=float, default=4e-3)
+    p.add_argument("--batch", type=int, default=1, help="gaits per call (vmapped)")
+    p.add_argument("--repeats", type=int, default=5)
+    p.add_argument("--variants", default="forward,chunks,none",
+                   help="comma list of forward, chunks, chunks-noremat, none")
+    p.add_argument("--x64", action="store_true", help="float64 (default float32, the library's default)")
+    args = p.parse_args(argv)
+    if args.x64:
+        jax.config.update("jax_enable_x64", True)
+    print(banner())
+    opts = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
+    model = gradients._as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
+    base = mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0)
+    gaits = gradients._as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
+    m, c = gradients.chunking(opts.n_steps)
+    print(f"case: NoA {args.noa}, {args.hm}, {args.stiffness}; {opts.duration:g} s swim = {opts.n_steps} RK4 steps "
+          f"(dt {opts.dt:g}); batch {args.batch}; chunks {m} x {c} steps; dtype {jnp.result_type(float)}")
+
+    def forward_fn():
+        f = rollout._batch_rewards
+        return f, (model, gaits), {"options": opts}
+
+    def grad_fn(checkpoint, remat):
+        f = gradients._batch_value_and_grad
+        return f, (model, gaits), {"options": opts, "checkpoint": checkpoint, "chunk": None, "remat_step": remat}
+
+    table = {
+        "forward": forward_fn,
+        "chunks": lambda: grad_fn("chunks", True),
+        "chunks-noremat": lambda: grad_fn("chunks", False),
+        "none": lambda: grad_fn("none", True),
+    }
+    rows = []
+    fwd_time = None
+    for name in [v.strip() for v in args.variants.split(",") if v.strip()]:
+        f, a, kw = table[name]()
+        t0 = time.perf_counter()
+        compiled = f.lower(*a, **kw).compile()
+        t_compile = time.perf_counter() - t0
+        mem = _mem(compiled)
+        jax.block_until_ready(compiled(*a))
+        ts = []
+        for _ in range(args.repeats):
+            t0 = time.perf_counter()
+            jax.block_until_ready(compiled(*a))
+            ts.append(time.perf_counter() - t0)
+        t = statistics.median(ts)
+        if name == "forward":
+            fwd_time = t
+        ratio = t / fwd_time if fwd_time else float("nan")
+        temp = f"{mem['temp'] / 2**20:.2f}" if mem else "n/a"
+        rows.append((name, t_compile, t, ratio, temp, _rss_mib()))
+        print(f"{name:15s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
+              f"temp {temp} MiB  peak RSS so far {_rss_mib():.0f} MiB", flush=True)
+    print()
+    print("| variant | compile (s) | run (ms) | grad/forward | XLA temp (MiB) | peak RSS so far (MiB) |")
+    print("|---|---:|---:|---:|---:|---:|")
+    for name, tc, t, r, temp, rss in rows:
+        print(f"| {name} | {tc:.1f} | {1e3 * t:.2f} | {r:.2f} | {temp} | {rss:.0f} |")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,187 @@
+"""Differentiable gaits (mubot_jax.gradients): gradients vs central finite differences through a full
+(short) rollout, checkpointed == un-checkpointed, no NaN at the bounds, the optimiser improves.
+
+Gradient compilations are expensive (about a minute each on a 2-core CPU), so every gradient test
+shares one compiled kernel: NoA 2, a 0.5 s swim (reward on the last 0.2 s), batches of B = 2.
+Only the un-checkpointed comparison compiles a second kernel.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import json
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import mubot_jax as mj
+from mubot_jax import ephe, gradients
+
+OPTS = mj.SimOptions(dt=4e-3, duration=0.5, window=0.2)
+NOA = 2
+
+
+def _f64(tree):
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.float64), tree)
+
+
+@pytest.fixture(scope="module")
+def model():
+    return _f64(mj.make_model(noa=NOA, stiffness="H", hm="HM-3"))
+
+
+@pytest.fixture(scope="module")
+def gaits():
+    return _f64(mj.Gait(amplitude=np.array([[3.0, 2.5], [2.0, 4.0]]),
+                        phase=np.array([[0.0, 0.7], [0.0, 0.3]]),
+                        frequency=np.array([1.7, 2.2])))
+
+
+@pytest.fixture(scope="module")
+def grads(model, gaits):
+    """The shared compiled kernel: rewards and gradients of the two gaits (checkpointed)."""
+    return gradients.batch_reward_and_grad(model, gaits, OPTS)
+
+
+def _gait(gaits, b):
+    return jax.tree_util.tree_map(lambda x: x[b], gaits)
+
+
+def _fwd(model, gait):
+    return float(mj.reward(_f64(model), _f64(gait), options=OPTS))
+
+
+def test_chunking_covers_every_step():
+    for n in (1, 2, 7, 125, 1500, 1501):
+        m, c = gradients.chunking(n)
+        assert m * c >= n and m * c - n < m and c <= int(np.ceil(np.sqrt(n))) + 1
+    assert gradients.chunking(125, chunk=10) == (13, 10)
+
+
+def test_scan_reward_equals_rollout_reward(model, gaits, grads):
+    v = np.asarray(grads[0])
+    for b in range(2):
+        np.testing.assert_allclose(v[b], _fwd(model, _gait(gaits, b)), rtol=1e-10, atol=1e-13)
+    assert np.all(np.isfinite(v)) and np.any(np.abs(v) > 1e-5)
+
+
+def _central(fun, x, h):
+    return (fun(x + h) - fun(x - h)) / (2 * h)
+
+
+@pytest.mark.parametrize("b", [0, 1])
+def test_gait_gradient_matches_finite_differences(model, gaits, grads, b):
+    _, _, gg = grads
+    g0 = _gait(gaits, b)
+    amp, ph, f = np.asarray(g0.amplitude), np.asarray(g0.phase), float(g0.frequency)
+    checks = []
+    for j in range(NOA):
+        def fa(x, j=j):
+            a = amp.copy()
+            a[j] = x
+            return _fwd(model, mj.Gait(a, ph, f))
+        checks.append(("amplitude", j, _central(fa, amp[j], 1e-5), float(gg.amplitude[b, j])))
+
+    def fp(x):
+        p = ph.copy()
+        p[1] = x
+        return _fwd(model, mj.Gait(amp, p, f))
+    checks.append(("phase", 1, _central(fp, ph[1], 1e-6), float(gg.phase[b, 1])))
+    checks.append(("frequency", 0, _central(lambda x: _fwd(model, mj.Gait(amp, ph, x)), f, 1e-6),
+                   float(gg.frequency[b])))
+    scale = max(abs(c[2]) for c in checks)
+    for name, j, fd, ad in checks:
+        assert abs(fd - ad) <= 1e-5 * scale + 1e-4 * abs(fd), (name, j, fd, ad)
+    assert float(gg.phase[b, 0]) == 0.0  # Ψ_1 is ignored by Eq. 14
+
+
+def test_model_gradient_matches_finite_differences(model, gaits, grads):
+    _, gm, _ = grads
+    g0 = _gait(gaits, 0)
+    for name in ("ca", "cp", "stiffness", "resistance"):
+        x0 = float(getattr(model, name))
+        h = 1e-5 * max(abs(x0), 1e-3)
+        fd = _central(lambda x: _fwd(dataclasses.replace(model, **{name: x}), g0), x0, h)
+        ad = float(getattr(gm, name)[0])
+        assert np.isfinite(ad)
+        u = abs(_fwd(model, g0))
+        assert abs(fd - ad) <= 1e-4 * abs(fd) + 1e-6 * u / abs(x0), (name, fd, ad)
+
+
+def test_sensitivities_units(model, gaits, grads):
+    """∂U/∂K̂b = ∂U/∂K̃b · AR⁴/10³ (K̂b in N·mm/rad): checked by finite differences in K̂b."""
+    _, gm, _ = grads
+    ar = float(model.aspect_ratio)
+    k_hat = float(model.normalized_stiffness_nmm)
+    d_hat = float(gm.stiffness[0]) * ar**4 / 1e3
+    g0 = _gait(gaits, 0)
+    h = 1e-5 * k_hat
+    fd = _central(lambda kh: _fwd(dataclasses.replace(model, stiffness=kh * ar**4 / 1e3), g0), k_hat, h)
+    assert abs(fd - d_hat) <= 1e-4 * abs(fd) + 1e-12
+
+
+def test_checkpointed_equals_uncheckpointed(model, gaits, grads):
+    v1, gm1, gg1 = grads
+    v0, gm0, gg0 = gradients.batch_reward_and_grad(model, gaits, OPTS, checkpoint="none")
+    np.testing.assert_allclose(np.asarray(v1), np.asarray(v0), rtol=1e-12, atol=1e-15)
+    for a, b in zip(jax.tree_util.tree_leaves((gm1, gg1)), jax.tree_util.tree_leaves((gm0, gg0))):
+        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14)
+
+
+def test_no_nan_gradients_at_the_bounds(model):
+    cfg = ephe.EPHEConfig(noa=NOA)
+    # z layout [z_e1, z_Ψ2, z_e2, z_f]: amplitudes/frequency logits far beyond the bounds.
+    z = jnp.array([[60.0, 0.999999, -60.0, 60.0], [-1e3, -3.5, 1e3, -1e3]], dtype=jnp.float64)
+    v, g = gradients.batch_value_and_grad_z(model, z, OPTS, cfg)
+    assert np.all(np.isfinite(np.asarray(v)))
+    assert np.all(np.isfinite(np.asarray(g)))
+
+
+def test_optimizer_improves_short_horizon(model):
+    cfg = ephe.EPHEConfig(noa=NOA)
+    z0 = np.array([[0.0, 0.5, 0.0, 0.0], [-0.5, 0.2, 0.5, 0.5]])
+    lines = []
+    res = gradients.optimize_gait(model, OPTS, restarts=2, steps=6, optimizer="adam", learning_rate=0.2,
+                                  config=cfg, z0=z0, callback=lambda s, v, b: lines.append((s, b)))
+    assert res.curves.shape == (7, 2) and len(lines) == 7
+    assert res.best_curve[-1] > res.best_curve[0]
+    assert res.curves[-1].mean() > res.curves[0].mean()
+    assert res.n_nan == 0
+    # the best gait is inside the bounds and reproduces the best reward
+    assert np.all((res.best_gait.amplitude > 0) & (res.best_gait.amplitude < cfg.amplitude_max))
+    assert cfg.frequency_min < float(res.best_gait.frequency) < cfg.frequency_max
+    np.testing.assert_allclose(_fwd(model, res.best_gait), res.best_reward, rtol=1e-9)
+    json.dumps(gradients.gait_dict(res.best_gait))
+
+
+def test_make_optimizer_rejects_unknown():
+    with pytest.raises(ValueError):
+        gradients.make_optimizer("nope")
+    with pytest.raises(ValueError):
+        gradients.make_optimizer("adam", learning_rate=-1.0)
+    for name in gradients.OPTIMIZERS:
+        gradients.make_optimizer(name, 0.1, clip=1.0)
+
+
+def test_cli_optimize_usage_errors(tmp_path):
+    from mubot_jax import cli
+
+    assert cli.main(["optimize", "--noa", "0"]) == 2
+    assert cli.main(["optimize", "--optimizer", "nope"]) == 2
+    assert cli.main(["optimize", "--out", str(tmp_path / "x.txt")]) == 2
+    assert cli.main(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
+
+
+def test_cli_optimize_ephe_writes_json(tmp_path, capsys):
+    from mubot_jax import cli
+
+    out = tmp_path / "best.json"
+    rc = cli.main(["optimize", "--method", "ephe", "--noa", "1", "--steps", "2", "--rollouts", "4",
+                   "--duration", "0.2", "--window", "0.1", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert text.count("update ") == 2
+    doc = json.loads(out.read_text())
+    assert doc["method"] == "ephe" and len(doc["gait"]["amplitude"]) == 1 and len(doc["best_curve_m_s"]) == 2
