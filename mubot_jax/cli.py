@@ -10,10 +10,28 @@ from __future__ import annotations
 
 import argparse
 import importlib
+import os
 import pkgutil
 import sys
 
-from . import commands
+
+def _use_all_host_cores() -> None:
+    """Expose every CPU core as a JAX host device so batches shard across them.
+
+    XLA:CPU runs one rollout batch on one core; splitting it over host devices used both cores
+    here (benchmarks/rollouts.py: ~300 -> ~340 rollouts/s at NoA 4, batch 1800).  This is the CLI's
+    process, not the library: importing :mod:`mubot_jax` never changes XLA flags.  A user's own
+    ``--xla_force_host_platform_device_count`` in ``XLA_FLAGS`` wins.
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" not in flags:
+        n = os.cpu_count() or 1
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
+
+
+_use_all_host_cores()  # before anything initialises a JAX backend
+
+from . import commands  # noqa: E402
 
 
 class UsageError(Exception):

@@ -356,7 +356,9 @@ def stack_models(models) -> Model:
     """Stack models that share NoA and n_quad into one model with length-B leaves.
 
     The result feeds :func:`mubot_jax.rollout.batch_rewards` (one model per rollout), e.g. every
-    case × repeat × rollout of one NoA in the sweep.
+    case × repeat × rollout of one NoA in the sweep.  A field equal in every model stays a scalar:
+    inside the rollout a shared scalar is a compile-time constant, while a batched one is a
+    length-B vector read at every use in every step.
     """
     models = list(models)
     if not models:
@@ -364,4 +366,11 @@ def stack_models(models) -> Model:
     static = {(m.noa, m.n_quad) for m in models}
     if len(static) != 1:
         raise ValueError(f"models to stack must share noa and n_quad, got {sorted(static)}")
-    return jax.tree_util.tree_map(lambda *xs: np.stack([np.asarray(x, dtype=float) for x in xs]), *models)
+
+    def stack(*xs):
+        arrays = [np.asarray(x, dtype=float) for x in xs]
+        if all(a.ndim == 0 for a in arrays) and all(a == arrays[0] for a in arrays):
+            return xs[0]
+        return np.stack([np.broadcast_to(a, arrays[0].shape) for a in arrays])
+
+    return jax.tree_util.tree_map(stack, *models)

@@ -224,10 +224,36 @@ def _batch_rewards(model, gait, options):
     return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(_batch_axes(model), 0))(model, gait)
 
 
-def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions()):
+def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *, shard: bool = True):
     """Rewards (m/s) of a batch of gaits (leading axis B) in one jitted, vmapped call.
 
     ``model`` leaves may be scalars (shared) or length-B arrays (one model per rollout, e.g. a
-    grid over C_a, C_p or different cases of one NoA).  Returns shape (B,).
+    grid over C_a, C_p or different cases of one NoA).  Returns shape (B,); NaN marks a rollout
+    that diverged.
+
+    With ``shard`` and more than one local device (GPUs, or host CPU devices made with
+    ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, which the CLI sets), the batch is
+    split over all of them with ``jax.sharding`` — padded to a multiple of the device count
+    with copies of the last rollout, and the padding dropped again.
     """
-    return _batch_rewards(model, gaits, options)
+    batch = int(np.shape(gaits.frequency)[0])
+    devices = jax.local_devices()
+    if not shard or len(devices) == 1 or batch < len(devices):
+        return _batch_rewards(model, gaits, options)
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    pad = -batch % len(devices)
+    axes = _batch_axes(model)
+
+    def padded(x, axis=0):
+        if axis is None:
+            return x
+        x = jnp.asarray(x)
+        return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+
+    sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), PartitionSpec("batch"))
+    gaits = jax.device_put(jax.tree_util.tree_map(padded, gaits), sharding)
+    model = jax.tree_util.tree_map(
+        lambda x, a: x if a is None else jax.device_put(padded(x), sharding), model, axes
+    )
+    return _batch_rewards(model, gaits, options)[:batch]

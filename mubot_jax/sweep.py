@@ -260,7 +260,7 @@ def _group_models(settings: SweepSettings, noa: int):
     models = [case_model(settings, noa, s, h) for s, h in settings.cases()]
     stacked = stack_models(models)
     per = settings.repeats * settings.rollouts
-    return models, jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0), stacked)
+    return models, jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
 
 
 def _update_keys(search_keys, u: int):
