@@ -1,16 +1,20 @@
 """Convergence study that picks the integrator time step (docs/convergence.md).
 
-    python benchmarks/convergence.py
+    python benchmarks/convergence.py [--gaits-from results/sweep]
 
-For every HM at the stiffest fin (stiffness H) and NoA 2 and 6, the paper's reward (6 s swim, last
-2 s) of a vigorous gait at the EPHE bounds (5 V, 2.5 Hz, 0.25 waves/segment) and of 4 random gaits
-inside the bounds is computed in float64 with RK4 at dt = 8, 5, 4, 2, 1 ms. Printed: the relative
-change of the reward when dt halves from each value (the issue's criterion is < 0.2 % at the
-chosen dt), NaN where RK4 went unstable, and the effect of the drag quadrature order (4 vs 8).
+For every HM at the stiffest fin (stiffness H) and NoA 2, 4 and 6, the paper's reward (6 s swim,
+last 2 s) is computed in float64 with RK4 at dt = 8, 5, 4, 2, 1 ms for a vigorous gait at the EPHE
+bounds (5 V, 2.5 Hz, 0.25 waves/segment) and, with ``--gaits-from``, for the EPHE-optimised gait
+of that case in a sweep folder (else two random gaits inside the bounds).  Printed: the change of
+the reward when dt halves, relative to max(|reward|, 1 cm/s) so near-zero speeds of poor gaits do
+not blow the ratio up; NaN where RK4 went unstable; and the drag integral's effect (exact, the
+default, vs 4- and 8-point Gauss–Legendre).
 """
 
 from __future__ import annotations
 
+import argparse
+import json
 import os
 import sys
 
@@ -27,39 +31,56 @@ from _machine import banner  # noqa: E402
 import mubot_jax as mj  # noqa: E402
 
 DTS = (8e-3, 5e-3, 4e-3, 2e-3, 1e-3)
+FLOOR = 0.01  # m/s
 
 
-def gaits(noa, rng):
+def case_gaits(noa, hm, folder, rng):
     g = [mj.travelling_wave_gait(noa, amplitude=5.0, frequency=2.5)]
-    for _ in range(4):
-        g.append(mj.make_gait(rng.uniform(0, 5, noa), rng.uniform(0, 1, noa), rng.uniform(0.5, 2.5)))
-    return mj.Gait(*(jnp.asarray(np.stack([np.asarray(getattr(x, f)) for x in g])) for f in ("amplitude", "phase", "frequency")))
+    path = folder and os.path.join(folder, "cases", f"noa{noa}_H_{hm}.json")
+    if path and os.path.exists(path):
+        with open(path) as f:
+            case = json.load(f)
+        for rep in case["repeats"]:
+            bg = rep["best_gait"]
+            g.append(mj.make_gait(bg["amplitude_V"], bg["phase_cycles"], bg["frequency_Hz"]))
+    else:
+        for _ in range(2):
+            g.append(mj.make_gait(rng.uniform(0, 5, noa), rng.uniform(0, 1, noa), rng.uniform(0.5, 2.5)))
+    return mj.Gait(*(jnp.asarray(np.stack([np.asarray(getattr(x, k)) for x in g])) for k in ("amplitude", "phase", "frequency")))
+
+
+def change(a, b):
+    return float(np.max(np.abs(a - b) / np.maximum(np.abs(b), FLOOR)))
 
 
 def main() -> None:
+    p = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("--gaits-from", default=None, help="sweep results folder with optimised gaits")
+    p.add_argument("--noa", default="2,4,6")
+    args = p.parse_args()
     print(banner())
     rng = np.random.default_rng(0)
-    worst = {dt: 0.0 for dt in DTS[:-1]}
-    print("relative reward change when dt halves (max over 5 gaits); NaN = unstable")
-    print(f"{'NoA':>3} {'HM':>5} " + " ".join(f"{dt * 1e3:>4g}->{dt * 5e2:<4g}ms" for dt in DTS[2:4]) + "   rewards at 1 ms (cm/s)")
-    for noa in (2, 6):
-        g = gaits(noa, rng)
+    worst = {}
+    print("change of the reward when dt halves (max over gaits, relative to max(|R|, 1 cm/s)); NaN = unstable")
+    for noa in [int(x) for x in args.noa.split(",")]:
         for hm in ("HM-1", "HM-2", "HM-3", "HM-4"):
+            g = case_gaits(noa, hm, args.gaits_from, rng)
             model = mj.make_model(noa, "H", hm)
             r = {dt: np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=dt), shard=False)) for dt in DTS}
-            r["half"] = {dt: np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=dt / 2), shard=False)) for dt in (4e-3, 5e-3)}
-            change = {}
-            for dt in (5e-3, 4e-3):
-                change[dt] = float(np.max(np.abs(r["half"][dt] / r[dt] - 1)))
-                worst[dt] = max(worst[dt], change[dt])
+            row = {f"{dt * 1e3:g}->{dt * 5e2:g}ms": change(r[dt / 2], r[dt]) for dt in (4e-3, 2e-3)}
+            r25 = np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=2.5e-3), shard=False))
+            row["5->2.5ms"] = change(r25, r[5e-3])
+            for k, v in row.items():
+                worst[k] = max(worst.get(k, 0.0), v)
             unstable = [f"{dt * 1e3:g}ms" for dt in DTS if not np.all(np.isfinite(r[dt]))]
-            q8 = np.asarray(mj.batch_rewards(mj.make_model(noa, "H", hm, n_quad=8), g, mj.SimOptions(), shard=False))
-            quad = float(np.max(np.abs(q8 / r[4e-3] - 1)))
+            quad = {n: change(np.asarray(mj.batch_rewards(mj.make_model(noa, "H", hm, n_quad=n), g, mj.SimOptions(), shard=False)), r[4e-3]) for n in (4, 8)}
             print(
-                f"{noa:>3} {hm:>5}  5->2.5ms {change[5e-3]:.1e}  4->2ms {change[4e-3]:.1e}  n_quad 4->8 {quad:.1e}"
-                f"  unstable at: {','.join(unstable) or '-'}  {np.round(r[1e-3] * 100, 2)}"
+                f"NoA {noa} {hm}: " + "  ".join(f"{k} {v:.1e}" for k, v in row.items())
+                + f"  | Gauss-{4} vs exact {quad[4]:.1e}, Gauss-8 {quad[8]:.1e} | unstable at: {','.join(unstable) or '-'}"
+                + f" | rewards at 1 ms (cm/s): {np.round(r[1e-3] * 100, 2).tolist()}",
+                flush=True,
             )
-    print("worst over all cases:", {f"{k * 1e3:g}ms": f"{v:.1e}" for k, v in worst.items() if k in (4e-3, 5e-3)})
+    print("worst over all cases:", {k: f"{v:.1e}" for k, v in worst.items()})
 
 
 if __name__ == "__main__":

@@ -108,7 +108,7 @@ def fluid_wrenches(links: LinkConstants, kin: LinkKinematics):
         w, u, v = kin.omega[i], kin.u[i], kin.v[i]
         f_p = hydro.pressure_force(links.pressure[i], links.length[i], w, v)
         f_f = hydro.friction_force(links.friction[i], u)
-        t_d, f_d = hydro.drag_wrench(links.drag[i], links.quad_s[i], links.quad_w[i], w, v)
+        t_d, f_d = hydro.drag(links.drag[i], links.length[i], links.quad_s[i], links.quad_w[i], w, v)
         pressure.append((0.0, f_p, 0.0))
         friction.append((0.0, f_f, 0.0))
         drag.append((t_d, 0.0, f_d))

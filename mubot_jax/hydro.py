@@ -12,7 +12,7 @@ Wrenches are (τ_p, f_e, f_n): torque about p (about ẑ) and force components a
   wrench for diagnostics.
 * Boundary pressure (C_p, Eq. 5): along e only, through the axis, hence no torque about p.
 * Friction (C_f, Eq. 7): along e.
-* Drag (C_d, Eq. 7): along n, integrated over s by Gauss–Legendre quadrature.
+* Drag (C_d, Eq. 7): along n, integrated over s exactly (default) or by Gauss–Legendre quadrature.
 
 All functions are written for scalars (one link of one swimmer) and broadcast.
 """
@@ -58,22 +58,32 @@ def drag_wrench(coef, quad_s, quad_w, omega, v):
 
 
 def drag_wrench_exact(coef, length, omega, v):
-    """Closed form of :func:`drag_wrench` (reference for the quadrature-order test; float64).
+    """Drag of Eq. 7 integrated exactly (the default; ``Model.n_quad = 0``).  Returns (τ_p, f_n).
 
-    With w linear in s, ∫|w|w ds and ∫|w|w s ds have antiderivatives in |w|³ and |w|³w; the
-    small-ω limit is handled by a series so the expression is finite everywhere.
+    w(s) = v + sω is linear, so |w|w is a signed square on each side of its zero:
+      * w keeps its sign on the link (v·w(L) ≥ 0): |w|w = sgn(v) w², a polynomial —
+        ∫|w|w ds = sgn(v)(v²L + vωL² + ω²L³/3),  ∫|w|w s ds = sgn(v)(v²L²/2 + 2vωL³/3 + ω²L⁴/4);
+      * w crosses zero (then |ωL| ≥ |v|, so dividing by ω is safe):
+        ∫|w|w ds = (|w_L|³ − |w_0|³)/(3ω),  ∫|w|w s ds = [(w_L³|w_L| − w_0³|w_0|)/4 − v(|w_L|³ − |w_0|³)/3]/ω².
+    Both branches are finite everywhere (the unused one sees ω = 1), so gradients are too.
     """
     w0, wl = v, v + length * omega
-    small = jnp.abs(omega * length) < 1e-6 * (jnp.abs(v) + 1e-30)
-    om = jnp.where(small, 1.0, omega)
-    # ∫_0^L |w| w ds = (|wl|³ − |w0|³) / (3 ω)
-    f_int = (jnp.abs(wl) ** 3 - jnp.abs(w0) ** 3) / (3.0 * om)
-    # ∫_0^L |w| w s ds with s = (w − v)/ω:  (1/ω²) ∫ (|w|w² − v|w|w) dw
-    #   ∫|w| w² dw = |w|⁴ sign(w)... = w³|w|/4 ;  ∫|w| w dw = |w|³/3
-    t_int = ((wl**3 * jnp.abs(wl) - w0**3 * jnp.abs(w0)) / 4.0 - v * (jnp.abs(wl) ** 3 - jnp.abs(w0) ** 3) / 3.0) / om**2
-    f_small = jnp.abs(v) * v * length + jnp.abs(v) * omega * length**2  # first order in ω
-    t_small = jnp.abs(v) * v * length**2 / 2.0 + 2.0 * jnp.abs(v) * omega * length**3 / 3.0
-    return -coef * jnp.where(small, t_small, t_int), -coef * jnp.where(small, f_small, f_int)
+    crossing = w0 * wl < 0
+    sign = jnp.sign(v + 0.5 * length * omega)  # sign of w on the link when it does not cross
+    f_poly = sign * (v * v * length + v * omega * length**2 + omega * omega * length**3 / 3.0)
+    t_poly = sign * (v * v * length**2 / 2.0 + 2.0 * v * omega * length**3 / 3.0 + omega * omega * length**4 / 4.0)
+    om = jnp.where(crossing, omega, 1.0)
+    c0, cl = jnp.abs(w0) ** 3, jnp.abs(wl) ** 3
+    f_cross = (cl - c0) / (3.0 * om)
+    t_cross = ((wl * cl - w0 * c0) / 4.0 - v * (cl - c0) / 3.0) / (om * om)
+    return -coef * jnp.where(crossing, t_cross, t_poly), -coef * jnp.where(crossing, f_cross, f_poly)
+
+
+def drag(coef, length, quad_s, quad_w, omega, v):
+    """Drag wrench (τ_p, f_n) of one link: exact if ``quad_s`` is empty, else Gauss–Legendre."""
+    if len(quad_s) == 0:
+        return drag_wrench_exact(coef, length, omega, v)
+    return drag_wrench(coef, quad_s, quad_w, omega, v)
 
 
 def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_e, a_n):

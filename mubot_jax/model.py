@@ -67,7 +67,8 @@ class Model:
 
     Attributes:
       noa: number of actuators NoA ≥ 1 (static).  The chain has NoA+2 links, NoA+1 joints.
-      n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static).
+      n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static); 0 (the
+        default) integrates it exactly (docs/model.md §3.3).
       segment_length: l, m (head, body and peduncle segments).  AR = l / segment_depth.
       segment_depth: h, m (vertical extent of the elliptic cross-section; sets m̄ by Eq. 6).
       segment_width: m (horizontal extent of the elliptic cross-section).
@@ -88,7 +89,7 @@ class Model:
     """
 
     noa: int = _static()
-    n_quad: int = _static(default=4)
+    n_quad: int = _static(default=0)
     segment_length: Any = PAPER_AR * SEGMENT_DEPTH
     segment_depth: Any = SEGMENT_DEPTH
     segment_width: Any = SEGMENT_WIDTH
@@ -138,9 +139,9 @@ class Model:
         return validate(dataclasses.replace(self, **changes))
 
 
-_POSITIVE = (
-    "segment_length",
+_POSITIVE = (  # depth before length: make_model derives the length from the depth
     "segment_depth",
+    "segment_length",
     "segment_width",
     "fin_length",
     "fin_depth",
@@ -160,8 +161,8 @@ def validate(model: Model) -> Model:
     """
     if not isinstance(model.noa, (int, np.integer)) or isinstance(model.noa, bool) or model.noa < 1:
         raise ValueError(f"noa must be an integer >= 1, got {model.noa!r}")
-    if not isinstance(model.n_quad, (int, np.integer)) or model.n_quad < 1:
-        raise ValueError(f"n_quad must be an integer >= 1, got {model.n_quad!r}")
+    if not isinstance(model.n_quad, (int, np.integer)) or model.n_quad < 0:
+        raise ValueError(f"n_quad must be an integer >= 0 (0 = exact drag integral), got {model.n_quad!r}")
     for name in _POSITIVE + _NONNEGATIVE:
         value = getattr(model, name)
         if isinstance(value, jax.core.Tracer):
@@ -298,7 +299,7 @@ class LinkConstants:
 
 def link_constants(model: Model) -> LinkConstants:
     """Derive :class:`LinkConstants` (traceable: works on traced model leaves)."""
-    nodes, weights = np.polynomial.legendre.leggauss(model.n_quad)
+    nodes, weights = np.polynomial.legendre.leggauss(model.n_quad) if model.n_quad else ((), ())
     rho_b, rho_f = model.body_density, model.fluid_density
 
     def link(length, depth, width_or_thickness, is_fin):

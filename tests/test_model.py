@@ -86,7 +86,7 @@ def test_invalid_gait_and_options():
     with pytest.raises(ValueError, match="integrator"):
         mj.SimOptions(method="leapfrog")
     with pytest.raises(ValueError, match="actuators"):
-        mj.reward(mj.make_model(3), mj.make_gait([1, 2], [0.1], 2.0), options=mj.SimOptions(duration=0.1, window=0.05))
+        mj.reward(mj.make_model(3), mj.make_gait([1, 2], [0.1], 2.0), options=mj.SimOptions(duration=0.2, window=0.1))
     with pytest.raises(ValueError, match="share noa"):
         mj.stack_models([mj.make_model(2), mj.make_model(3)])
 

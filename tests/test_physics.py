@@ -91,7 +91,7 @@ def lagrangian_accelerations(model, gait, t, q, qd):
     for i in range(len(links.length)):
         fp = hydro.pressure_force(links.pressure[i], links.length[i], omega[i], v[i])
         ff = hydro.friction_force(links.friction[i], u[i])
-        td, fd = hydro.drag_wrench(links.drag[i], links.quad_s[i], links.quad_w[i], omega[i], v[i])
+        td, fd = hydro.drag(links.drag[i], links.length[i], links.quad_s[i], links.quad_w[i], omega[i], v[i])
         wrenches.append((td, fp + ff, fd))
 
     def virtual_power(qdv):
@@ -267,7 +267,9 @@ def test_rk4_convergence_order():
 
 
 def test_drag_quadrature_order():
-    """Gauss–Legendre drag vs the closed form: converges with n (|w|w is C¹ at the zero crossing)."""
+    """Gauss–Legendre drag vs the exact integral (the default): the quadrature converges only
+    algebraically (|w|w is C¹ at the zero crossing), which is why the exact form is the default;
+    a 64-point rule checks the exact form independently."""
     rng = np.random.default_rng(0)
     L = 0.0274
     omega = rng.uniform(-20, 20, 200)
@@ -282,6 +284,17 @@ def test_drag_quadrature_order():
         scale = np.max(np.abs(exact[1]))
         errs.append(max(np.max(np.abs(approx[1] - exact[1])) / scale, np.max(np.abs(approx[0] - exact[0])) / (scale * L)))
     print("drag quadrature relative errors n=1,2,4,8,16:", errs)
+    nodes, weights = np.polynomial.legendre.leggauss(64)
+    fine = hydro.drag_wrench(1.0, tuple(0.5 * L * (1 + x) for x in nodes), tuple(0.5 * L * x for x in weights), omega, v)
+    np.testing.assert_allclose(exact[1], fine[1], atol=1e-6 * np.max(np.abs(exact[1])))
+    np.testing.assert_allclose(exact[0], fine[0], atol=1e-6 * np.max(np.abs(exact[0])))
+    # no-crossing links are exact for any n >= 2 (|w|w is a polynomial there)
+    same = v * (v + omega * L) > 0
+    assert np.max(np.abs(np.asarray(approx[1])[same] - np.asarray(exact[1])[same])) < 1e-12 * scale
+    # gradients of the exact form are finite at ω = 0 and at a crossing through the end point
+    g = jax.grad(lambda om, vv: hydro.drag_wrench_exact(1.0, L, om, vv)[1], argnums=(0, 1))
+    for om, vv in ((0.0, 0.1), (0.0, 0.0), (10.0, -10.0 * L), (5.0, 0.0)):
+        assert all(np.isfinite(float(x)) for x in g(om, vv))
     assert all(b < a for a, b in zip(errs, errs[1:]))
     assert errs[2] < 2e-3  # the default n_quad=4
     slope = np.polyfit(np.log([4, 8, 16]), np.log(errs[2:]), 1)[0]
