@@ -3,7 +3,7 @@
 
 Gradient compilations are expensive (about a minute each on a 2-core CPU), so every gradient test
 shares one compiled kernel: NoA 2, a 0.5 s swim (reward on the last 0.2 s), batches of B = 2.
-Only the un-checkpointed comparison compiles a second kernel.
+Only the checkpointed-vs-un-checkpointed comparison compiles two more, at NoA 1.
 """
 
 from __future__ import annotations
@@ -122,9 +122,13 @@ def test_sensitivities_units(model, gaits, grads):
     assert abs(fd - d_hat) <= 1e-4 * abs(fd) + 1e-12
 
 
-def test_checkpointed_equals_uncheckpointed(model, gaits, grads):
-    v1, gm1, gg1 = grads
-    v0, gm0, gg0 = gradients.batch_reward_and_grad(model, gaits, OPTS, checkpoint="none")
+def test_checkpointed_equals_uncheckpointed():
+    """√N-chunk checkpointing changes memory, not values.  At NoA 1 (one swimmer): the
+    un-checkpointed reverse pass is the slowest kernel to compile (≈300 s at NoA 2 here)."""
+    model1 = _f64(mj.make_model(noa=1, stiffness="H", hm="HM-3"))
+    gaits1 = _f64(mj.Gait(amplitude=np.array([[3.5]]), phase=np.array([[0.0]]), frequency=np.array([1.9])))
+    v1, gm1, gg1 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, chunk=8)  # 16 chunks, last padded
+    v0, gm0, gg0 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, checkpoint="none")
     np.testing.assert_allclose(np.asarray(v1), np.asarray(v0), rtol=1e-12, atol=1e-15)
     for a, b in zip(jax.tree_util.tree_leaves((gm1, gg1)), jax.tree_util.tree_leaves((gm0, gg0))):
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14)
