@@ -67,8 +67,8 @@ class Model:
 
     Attributes:
       noa: number of actuators NoA ≥ 1 (static).  The chain has NoA+2 links, NoA+1 joints.
-      n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static); 0 (the
-        default) integrates it exactly (docs/model.md §3.3).
+      n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static; default
+        4); 0 integrates it exactly (docs/model.md §3.3).
       segment_length: l, m (head, body and peduncle segments).  AR = l / segment_depth.
       segment_depth: h, m (vertical extent of the elliptic cross-section; sets m̄ by Eq. 6).
       segment_width: m (horizontal extent of the elliptic cross-section).
@@ -89,7 +89,7 @@ class Model:
     """
 
     noa: int = _static()
-    n_quad: int = _static(default=0)
+    n_quad: int = _static(default=4)
     segment_length: Any = PAPER_AR * SEGMENT_DEPTH
     segment_depth: Any = SEGMENT_DEPTH
     segment_width: Any = SEGMENT_WIDTH
