@@ -141,7 +141,7 @@ def articulated_body(links: LinkConstants, kin: LinkKinematics, tau, f_ext):
     for i in range(n):
         w, u, v = kin.omega[i], kin.u[i], kin.v[i]
         iw, iwy, mx, my = links.inertia_w[i], links.inertia_wy[i], links.mass_x[i], links.mass_y[i]
-        hw, hx, hy = iw * w + iwy * v, mx * u, iwy * w + my * v
+        hx, hy = mx * u, iwy * w + my * v  # I V = (h_w, h_x, h_y); V ×* (I V) needs no h_w
         fe = f_ext[i]
         pa.append([-v * hx + u * hy - fe[0], -w * hy - fe[1], w * hx - fe[2]])
         ia.append([iw, 0.0, iwy, mx, 0.0, my])  # a00 a01 a02 a11 a12 a22 (symmetric)

@@ -275,6 +275,20 @@ def initial_z(key, config: ephe.EPHEConfig, restarts: int):
     return jax.vmap(lambda k: ephe.init(k, config).mean)(keys)
 
 
+def _check_search(model: Model, config, restarts, **counts):
+    """Validate the shared arguments of the two optimisers; returns the EPHE config to use.
+
+    ``counts`` maps a name to (value, minimum), e.g. ``steps=(steps, 0)``.
+    """
+    for name, (value, minimum) in {"restarts": (restarts, 1), **counts}.items():
+        if not (isinstance(value, int) and value >= minimum):
+            raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    config = config or ephe.EPHEConfig(noa=model.noa)
+    if config.noa != model.noa:
+        raise ValueError(f"config.noa={config.noa} but the model has NoA={model.noa}")
+    return config
+
+
 def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *, restarts: int = 4,
                   steps: int = 100, optimizer: str = "adam", learning_rate: float = 0.05,
                   clip: float | None = None, config: ephe.EPHEConfig | None = None, z0=None,
@@ -291,13 +305,7 @@ def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *,
     """
     import optax
 
-    if not (isinstance(restarts, int) and restarts >= 1):
-        raise ValueError(f"restarts must be an integer >= 1, got {restarts!r}")
-    if not (isinstance(steps, int) and steps >= 0):
-        raise ValueError(f"steps must be an integer >= 0, got {steps!r}")
-    config = config or ephe.EPHEConfig(noa=model.noa)
-    if config.noa != model.noa:
-        raise ValueError(f"config.noa={config.noa} but the model has NoA={model.noa}")
+    config = _check_search(model, config, restarts, steps=(steps, 0))
     tx = make_optimizer(optimizer, learning_rate, clip)
     if z0 is None:
         key = jax.random.PRNGKey(0) if key is None else key
@@ -380,13 +388,7 @@ def optimize_gait_ephe(model: Model, options: SimOptions = SimOptions(), key=Non
     ``callback(update, max_rewards (S,), best_so_far)`` after each update."""
     from .rollout import batch_rewards
 
-    if not (isinstance(restarts, int) and restarts >= 1):
-        raise ValueError(f"restarts must be an integer >= 1, got {restarts!r}")
-    if not (isinstance(updates, int) and updates >= 1):
-        raise ValueError(f"updates must be an integer >= 1, got {updates!r}")
-    config = config or ephe.EPHEConfig(noa=model.noa)
-    if config.noa != model.noa:
-        raise ValueError(f"config.noa={config.noa} but the model has NoA={model.noa}")
+    config = _check_search(model, config, restarts, updates=(updates, 1))
     key = jax.random.PRNGKey(0) if key is None else key
     k_run = jax.random.fold_in(key, 1)
     states = ephe.batch_init(jax.random.split(key, restarts), config)

@@ -96,7 +96,6 @@ def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_e, a_n):
       τ_p = −m̄(½ L² v̇ + ⅓ L³ ω̇) − u m̄ (L v + ½ L² ω).
     Returns (τ_p, f_e, f_n).
     """
-    h_w = added_w * omega + added_wy * v
     h_n = added_wy * omega + added_y * v
     # V ×* h for h = (h_w, 0, h_n):  (u h_n, −ω h_n, 0)
     tau = -(added_w * alpha + added_wy * a_n + u * h_n)
