@@ -1,11 +1,23 @@
-"""The one ``jit`` used at the API edge, with the XLA options this model needs.
+"""The one ``jit`` used at the API edge, with the XLA options this model needs, and
+:func:`materialize`, the hint that keeps XLA:CPU from recomputing the step.
 
-XLA:CPU's newer "fusion emitters" duplicate producers into every consumer fusion; on the
-articulated-body chain that grows the step's HLO ~25x (1302 cosines instead of ~56 at NoA 4) and
-made a NoA 4 rollout step 2000x slower (100 ms vs 50 µs at batch 8, measured with
-``benchmarks/rollouts.py``'s kernel).  The legacy emitters do not.  We pass the option per
-compilation (``compiler_options``) instead of through ``XLA_FLAGS`` so that importing this
-library never changes how the rest of a user's JAX program compiles.
+Why (measured with ``benchmarks/rollouts.py`` and the compiled HLO, docs/performance.md):
+
+* XLA's fusion pass may *duplicate* a producer into every consumer fusion.  The step of this model
+  is one long elementwise graph (scalar code per link, vmapped over the batch) with 2(NoA+4) state
+  outputs, and XLA:CPU fused nearly the whole RK4 step into *each* output's kernel: the compiled
+  NoA 4 step held 1302 cosines where the model evaluates 56, and 30x the multiplies.
+* ``jax.lax.optimization_barrier`` marks values to compute once and store; but XLA:CPU's
+  ``cse_barrier_expander`` pass deletes barriers before fusion.  We disable that one pass
+  (``xla_disable_hlo_passes``), so barriers placed at the natural materialisation points of the
+  articulated-body algorithm (:mod:`mubot_jax.dynamics`) and of each Runge–Kutta stage bound the
+  fusions: 4–7x more rollouts per second and a third of the compile time at NoA 2–4.
+* The newer XLA:CPU fusion emitters are switched off as well (``xla_cpu_use_fusion_emitters``):
+  with them a NoA 4 step ran 2000x slower.
+
+The options go per compilation (``compiler_options``), never through ``XLA_FLAGS``, so importing
+this library does not change how the rest of a user's JAX program compiles.  They are applied only
+when the default backend is the CPU; elsewhere the jitted function is plain ``jax.jit``.
 """
 
 from __future__ import annotations
@@ -14,13 +26,50 @@ import functools
 
 import jax
 
-COMPILER_OPTIONS = {"xla_cpu_use_fusion_emitters": False}
+CPU_COMPILER_OPTIONS = {
+    "xla_cpu_use_fusion_emitters": False,
+    "xla_disable_hlo_passes": "cse_barrier_expander",
+}
+
+
+def materialize(tree):
+    """Identity that asks XLA to compute ``tree`` (a pytree of arrays) once and store it.
+
+    Place it where many later values read the same intermediate (a link's articulated inertia,
+    a Runge–Kutta stage derivative); see the module docstring for why this matters on the CPU.
+    Differentiable and vmappable (``jax.lax.optimization_barrier``).
+    """
+    return jax.lax.optimization_barrier(tree)
+
+
+class _BackendJit:
+    """``jax.jit`` compiled with :data:`CPU_COMPILER_OPTIONS` on the CPU, plain elsewhere."""
+
+    def __init__(self, fun, kwargs):
+        self._fun, self._kwargs, self._jitted = fun, kwargs, {}
+        functools.update_wrapper(self, fun)
+
+    def _get(self):
+        backend = jax.default_backend()
+        if backend not in self._jitted:
+            kwargs = dict(self._kwargs)
+            options = dict(CPU_COMPILER_OPTIONS) if backend == "cpu" else {}
+            options.update(kwargs.pop("compiler_options", None) or {})
+            self._jitted[backend] = jax.jit(self._fun, compiler_options=options or None, **kwargs)
+        return self._jitted[backend]
+
+    def __call__(self, *args, **kwargs):
+        return self._get()(*args, **kwargs)
+
+    def lower(self, *args, **kwargs):
+        return self._get().lower(*args, **kwargs)
+
+    def __get__(self, obj, objtype=None):  # keep working as a method decorator
+        return self if obj is None else functools.partial(self, obj)
 
 
 def jit(fun=None, **kwargs):
-    """``jax.jit`` with :data:`COMPILER_OPTIONS` (usable as a decorator, with or without args)."""
+    """``jax.jit`` with the options above (usable as a decorator, with or without arguments)."""
     if fun is None:
         return functools.partial(jit, **kwargs)
-    options = dict(COMPILER_OPTIONS)
-    options.update(kwargs.pop("compiler_options", None) or {})
-    return jax.jit(fun, compiler_options=options, **kwargs)
+    return _BackendJit(fun, kwargs)

@@ -22,6 +22,7 @@ from typing import Any, NamedTuple
 import jax.numpy as jnp
 
 from . import hydro
+from ._jit import materialize
 from .model import LinkConstants, Model, joint_stiffnesses, link_constants
 
 
@@ -183,6 +184,9 @@ def articulated_body(links: LinkConstants, kin: LinkKinematics, tau, f_ext):
         pp = pa[i - 1]
         pa[i - 1] = [pp[0] + q0 + ln * r2, pp[1] + r1, pp[2] + r2]
         joint[i] = (inv_d, uu, a00, a01, a02)
+        # Store each articulated inertia and bias once (see _jit.materialize): without this XLA:CPU
+        # re-derives the whole inward pass inside every kernel that reads it.
+        ia[i - 1], pa[i - 1], joint[i] = materialize((ia[i - 1], pa[i - 1], joint[i]))
     # Floating base: solve I^A_0 a_0 = −p^A_0 (3×3 symmetric, by cofactors).
     a00, a01, a02, a11, a12, a22 = ia[0]
     r0, r1, r2 = (-x for x in pa[0])
@@ -208,7 +212,7 @@ def articulated_body(links: LinkConstants, kin: LinkKinematics, tau, f_ext):
         inv_d, uu, u0, u1, u2 = joint[i]
         qdd = (uu - u0 * al - u1 * ax - u2 * ay) * inv_d
         phidd.append(qdd)
-        acc.append((al + qdd, ax, ay))
+        acc.append(materialize((al + qdd, ax, ay)))
     return acc, tuple(phidd)
 
 
@@ -218,10 +222,13 @@ def accelerations(params: StepParams, t, q, qd, *, return_details: bool = False)
     x, y, psi = q[:3]
     phi, phid = q[3:], qd[3:]
     base_v, (cpsi, spsi) = base_body_velocity(psi, qd[0], qd[1], qd[2])
-    kin = link_velocities(links, base_v, phi, phid)
+    # Materialisation points (see _jit.materialize): link velocities and transforms, then the
+    # external wrenches and joint torques, are each computed once per stage and stored.
+    kin, base_v, cpsi, spsi = materialize((link_velocities(links, base_v, phi, phid), base_v, cpsi, spsi))
     pressure, friction, drag = fluid_wrenches(links, kin)
     f_ext = [tuple(p + f + d for p, f, d in zip(pr, fr, dr)) for pr, fr, dr in zip(pressure, friction, drag)]
     tau, spring, act = joint_torques(params, t, phi, phid)
+    f_ext, tau = materialize((f_ext, tau))
     acc, phidd = articulated_body(links, kin, tau, f_ext)
     al0, ae0, an0 = acc[0]
     w0, u0, v0 = base_v

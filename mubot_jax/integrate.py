@@ -11,6 +11,8 @@ from typing import Callable
 
 import jax
 
+from ._jit import materialize
+
 METHODS = ("rk4", "rk2", "euler")
 
 
@@ -20,10 +22,12 @@ def _axpy(a, x, y):
 
 def rk4_step(f: Callable, t, y, dt):
     """Classical 4th-order Runge–Kutta: y(t+dt) from dy/dt = f(t, y)."""
-    k1 = f(t, y)
-    k2 = f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y))
-    k3 = f(t + 0.5 * dt, _axpy(0.5 * dt, k2, y))
-    k4 = f(t + dt, _axpy(dt, k3, y))
+    # Each stage derivative is stored once (see _jit.materialize) rather than re-derived inside
+    # every kernel of the next stage.
+    k1 = materialize(f(t, y))
+    k2 = materialize(f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y)))
+    k3 = materialize(f(t + 0.5 * dt, _axpy(0.5 * dt, k2, y)))
+    k4 = materialize(f(t + dt, _axpy(dt, k3, y)))
     return jax.tree_util.tree_map(
         lambda yi, a, b, c, d: yi + (dt / 6.0) * (a + 2.0 * (b + c) + d), y, k1, k2, k3, k4
     )
@@ -31,7 +35,7 @@ def rk4_step(f: Callable, t, y, dt):
 
 def rk2_step(f: Callable, t, y, dt):
     """Explicit midpoint (2nd order); for the convergence study."""
-    k1 = f(t, y)
+    k1 = materialize(f(t, y))
     return _axpy(dt, f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y)), y)
 
 
