@@ -357,9 +357,10 @@ def stack_models(models) -> Model:
     """Stack models that share NoA and n_quad into one model with length-B leaves.
 
     The result feeds :func:`mubot_jax.rollout.batch_rewards` (one model per rollout), e.g. every
-    case × repeat × rollout of one NoA in the sweep.  A field equal in every model stays a scalar:
-    inside the rollout a shared scalar is a compile-time constant, while a batched one is a
-    length-B vector read at every use in every step.
+    case × repeat × rollout of one NoA in the sweep.  A field equal in every model stays a scalar
+    (unbatched: one traced value shared by the batch, and the per-link constants derived from it
+    are computed once per call instead of once per rollout), while a field that differs becomes a
+    length-B vector.
     """
     models = list(models)
     if not models:
