@@ -37,7 +37,10 @@ from ._jit import jit
 # ---- calibration constants (docs/ephe.md; /work/shared/notes/model-gaps.md) ---------------------
 DEFAULT_ROLLOUTS = 50  #: M, rollouts per update (paper Sec. III)
 DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
-AMPLITUDE_MAX = 5.0  #: e_max, V: voltage amplitude cap (not in the paper; calibration choice)
+#: e_max, V: voltage amplitude cap (not in the paper).  Fitted so that the paper's fastest case
+#: (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's EPHE protocol, with R = 10 Ω
+#: and f in [0.5, 2.5] Hz: ``mubot-jax calibrate`` (docs/calibration.md).
+AMPLITUDE_MAX = 2.68
 FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, model-gaps.md)
 FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, model-gaps.md)
 INITIAL_SIGMA_LOGIT = 1.0  #: initial σ of amplitude / frequency logits

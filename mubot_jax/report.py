@@ -179,7 +179,8 @@ def summary_markdown(out, cases) -> str:
         lines += [f"Settings: NoA {settings.get('noa')}, stiffness {settings.get('stiffness')}, "
                   f"HM {settings.get('hm')}, {settings.get('repeats')} repeats × {settings.get('updates')} updates × "
                   f"{settings.get('rollouts')} rollouts (best {settings.get('elite')}), {settings.get('duration')} s swims, "
-                  f"reward on the last {settings.get('window')} s; e ≤ {settings.get('amplitude_max')} V, "
+                  f"reward on the last {settings.get('window')} s; R = {settings.get('resistance')} Ω, "
+                  f"e ≤ {settings.get('amplitude_max')} V, "
                   f"f ∈ [{settings.get('frequency_min')}, {settings.get('frequency_max')}] Hz; seed {settings.get('seed')}.", ""]
     lines += ["Speeds are those of the final EPHE mean gait of the best repeat per case.", "",
               "## Headline numbers", "", "| quantity | this sweep | paper |", "| --- | --- | --- |"]

@@ -34,7 +34,7 @@ import numpy as np
 from . import ephe
 from .analysis import analyze
 from .gait import Gait, vector_to_gait
-from .model import HYDRO_PRESETS, make_model, stack_models
+from .model import COIL_RESISTANCE, HYDRO_PRESETS, make_model, stack_models
 from .rollout import SimOptions, batch_rewards
 
 STIFFNESS_ORDER = ("H", "M", "L")
@@ -68,6 +68,7 @@ class SweepSettings:
     ar: float = PAPER_AR
     cf: float = PAPER_CF
     cd: float = PAPER_CD
+    resistance: float = COIL_RESISTANCE
     amplitude_max: float = ephe.AMPLITUDE_MAX
     frequency_min: float = ephe.FREQUENCY_MIN
     frequency_max: float = ephe.FREQUENCY_MAX
@@ -98,6 +99,8 @@ class SweepSettings:
             v = getattr(self, name)
             if not (isinstance(v, int) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        if not (isinstance(self.resistance, (int, float)) and math.isfinite(self.resistance) and self.resistance > 0):
+            raise ValueError(f"resistance must be a finite number of ohms > 0, got {self.resistance!r}")
         self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
         self.options()  # validates duration/window/dt
 
@@ -239,7 +242,8 @@ def case_name(noa: int, stiffness: str, hm: str) -> str:
 
 
 def case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
-    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=settings.ar, cf=settings.cf, cd=settings.cd)
+    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
+                      resistance=settings.resistance)
 
 
 def _search_keys(settings: SweepSettings, noa: int):

@@ -118,6 +118,13 @@ BAD = [
     ["animate", "--noa", "2", "--out", "swim.avi"],
     ["animate", "--from-npz", "missing.npz", "--out", "swim.gif"],
     ["animate", "--noa", "2", "--out", "swim.gif", "--fps", "0"],
+    ["sweep", "--resistance", "0"],
+    ["sweep", "--frequency-band", "2.5"],
+    ["sweep", "--frequency-band", "3,1"],
+    ["sweep", "--amplitude-max", "-1"],
+    ["calibrate", "--skip-fit", "--skip-sensitivity"],
+    ["calibrate", "--grid", "3"],
+    ["calibrate", "--grid", "a,b"],
 ]
 
 

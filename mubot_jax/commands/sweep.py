@@ -14,6 +14,14 @@ def _int_list(text):
         raise argparse.ArgumentTypeError(f"expected comma-separated integers, got {text!r}") from None
 
 
+def _float_pair(text):
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two comma-separated numbers FMIN,FMAX, got {text!r}") from None
+    return lo, hi
+
+
 def _str_list(text):
     return tuple(v.strip() for v in text.split(",") if v.strip())
 
@@ -36,6 +44,10 @@ def register(subparsers):
     p.add_argument("--duration", type=float, help="swim length, s (default 6)")
     p.add_argument("--window", type=float, help="reward window at the end of the swim, s (default 2)")
     p.add_argument("--seed", type=int, help="PRNG seed (default 0)")
+    p.add_argument("--resistance", type=float, help="coil resistance R, ohm (calibrated default, docs/calibration.md)")
+    p.add_argument("--amplitude-max", type=float, help="voltage amplitude cap e_max, V (calibrated default)")
+    p.add_argument("--frequency-band", type=_float_pair, metavar="FMIN,FMAX",
+                   help="input frequency band, Hz (calibrated default)")
     p.add_argument("--out", default="results/sweep", help="results folder (default results/sweep)")
     p.add_argument("--quick", action="store_true",
                    help="smoke preset (< 1 min): NoA 2, H, HM-3/HM-4, 2 repeats, 2 updates × 8 rollouts, 1 s swims")
@@ -48,10 +60,13 @@ def settings_from_args(args):
     from ..sweep import SweepSettings
 
     fields = {}
-    for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "seed"):
+    for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "seed",
+                 "resistance", "amplitude_max"):
         v = getattr(args, name, None)
         if v is not None:
             fields[name] = v
+    if getattr(args, "frequency_band", None) is not None:
+        fields["frequency_min"], fields["frequency_max"] = args.frequency_band
     if args.quick:
         return SweepSettings.quick(**fields)
     if "elite" not in fields and "rollouts" in fields:
