@@ -35,8 +35,15 @@ from .rollout import SimOptions, simulate
 
 
 def window_mask(t, options: SimOptions) -> np.ndarray:
+    """Samples in the half-open reward window [T − window, T).
+
+    Means over the window are then left Riemann sums of the time average.  A closed window would
+    count both ends: for a periodic signal sampled over whole periods that is one phase counted
+    twice, a bias as large as the added-mass mean thrust itself.
+    """
     t = np.asarray(t)
-    return t >= options.duration - options.window - 1e-9
+    eps = 1e-9 * max(1.0, options.duration)
+    return (t >= options.duration - options.window - eps) & (t < options.duration - eps)
 
 
 def fundamental_phase(t, x, frequency):
@@ -81,8 +88,10 @@ def analyze(model: Model, gait: Gait, options: SimOptions) -> dict:
     n = np.array([-u[1], u[0]])
     com = np.asarray(traj.com)
     tw = t[win]
-    span = tw[-1] - tw[0] if tw.size > 1 else float("nan")
-    speed = float(np.dot(com[win][-1] - com[win][0], u) / span)
+    # speed from the displacement over the closed window [T − window, T], as the reward
+    ends = np.flatnonzero(t >= options.duration - options.window - 1e-9 * max(1.0, options.duration))
+    span = t[ends[-1]] - t[ends[0]] if ends.size > 1 else float("nan")
+    speed = float(np.dot(com[ends[-1]] - com[ends[0]], u) / span) if ends.size > 1 else float("nan")
 
     # wavelength from joint-angle phase lags
     joints = list(range(noa)) if noa >= 2 else list(range(noa + 1))

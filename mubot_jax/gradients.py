@@ -3,29 +3,43 @@ gradient-ascent gait optimiser (issue #4; see ``docs/gradients.md``).
 
 The reward is the same as :func:`mubot_jax.rollout.reward` (forward speed: centre-of-mass
 displacement over the last ``window`` seconds, projected on the circular-mean heading over the
-window, divided by the window), but integrated with our own ``lax.scan`` so reverse mode can be
-made memory-bounded:
+window, divided by the window), but integrated by this module so that reverse mode is
+memory-bounded and fast.  Three ways to get its gradient (``checkpoint=``):
 
-* ``checkpoint="chunks"`` (default): the ``N`` RK4 steps are split into ``m ≈ √N`` chunks of
-  ``c = ⌈N/m⌉`` steps; the outer scan over chunks stores only the ``m`` chunk-boundary states and
-  each chunk is wrapped in ``jax.checkpoint``, so its ``c`` steps are recomputed during the
-  backward pass.  The step inside a chunk is itself checkpointed (``remat_step=True``), so a chunk
-  being differentiated stores ``c`` states, not every RK4 intermediate.  Stored states are
-  ``O(m + c) = O(√N)``; the cost is about one extra forward pass per level.
-* ``checkpoint="none"``: a plain scan; reverse mode stores every step's intermediates (``O(N)``).
+* ``"adjoint"`` (default): a discrete adjoint with *batched* step Jacobians.  The forward pass
+  stores every state (``N × 2(NoA+4)`` scalars: 96 kB for a 6 s swim at NoA 4).  The backward pass
+  (a ``jax.custom_vjp``) works through the swim in blocks of ``chunk`` steps (default
+  :data:`ADJOINT_BLOCK`), latest first: for each block it computes the ``chunk`` step Jacobians
+  ``J_i = ∂y_{i+1}/∂y_i`` in one vmapped forward-mode call, runs the adjoint recursion
+  ``λ_i = ȳ_i + J_iᵀ λ_{i+1}`` (a ``d × d`` matrix–vector product per step), then pulls the block's
+  ``λ``'s back to the step parameters in one vmapped reverse-mode call.  It is the exact derivative
+  of the discrete (RK4) map, like ordinary autodiff, only arranged so that the expensive work runs
+  as a few large batched kernels instead of ``N`` sequential small ones; on XLA:CPU, where one
+  swimmer's step is a long chain of tiny scalar kernels, that is what makes the gradient cost a
+  few forward passes rather than tens (docs/gradients.md).  Memory: the states plus one block's
+  Jacobians, ``O(N·d + chunk·d²)``.
+* ``"chunks"``: √N checkpointing with ordinary reverse mode: the ``N`` RK4 steps are split into
+  ``m ≈ √N`` chunks of ``c = ⌈N/m⌉`` steps; the outer scan over chunks stores only the ``m``
+  chunk-boundary states and each chunk is wrapped in ``jax.checkpoint``, so its ``c`` steps are
+  recomputed during the backward pass.  The step inside a chunk is itself checkpointed
+  (``remat_step=True``), so a chunk being differentiated stores ``c`` states, not every RK4
+  intermediate.  Stored states are ``O(m + c) = O(√N)``; the cost is about one extra forward pass
+  per level, but each backward step is a long sequential chain of small kernels.
+* ``"none"``: a plain scan; reverse mode stores every step's intermediates (``O(N)``).
 
-Padding: when ``N`` is not ``m·c`` the last ``m·c − N`` steps are masked out (the state is passed
-through unchanged), so any ``N`` works.
+Padding: when ``N`` is not a multiple of the chunk/block size, the steps past ``N`` are masked
+out (the state is passed through unchanged, and their adjoints are zero), so any ``N`` works.
 
 Everything is pure and traceable; the jitted entry points use :func:`mubot_jax._jit.jit` (plain
 ``jax.jit`` compiles this model far more slowly, see ``_jit.py``).  Compiling a gradient is
-expensive (about a minute at NoA 1 on a 2-core CPU): call the same function with the same static
-options to reuse the compilation.
+expensive (tens of seconds to minutes on a 2-core CPU): call the same function with the same
+static options and batch size to reuse the compilation.
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import time
 from typing import Any, Callable
@@ -38,10 +52,22 @@ from . import dynamics, ephe
 from ._jit import jit
 from .gait import Gait, vector_to_gait
 from .integrate import get_step
-from .model import Model
-from .rollout import SimOptions, State, _initial, _vector_field, centre_of_mass
+from .model import LinkConstants, Model
+from .rollout import SimOptions, State, _batch_axes, _initial, _vector_field, centre_of_mass
 
-CHECKPOINT_MODES = ("chunks", "none")
+CHECKPOINT_MODES = ("adjoint", "chunks", "none")
+
+#: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
+#: Measured (benchmarks/grad_cost.py, NoA 4, 6 s): the cost is flat from 128 to 512 steps;
+#: 128 keeps one block's Jacobians and batched intermediates to a few MB.
+ADJOINT_BLOCK = 128
+
+#: XLA:CPU runs a loop body sequentially, without thread-pool hand-offs, only when every buffer the
+#: body touches is at most this many bytes (``ThunkExecutor``'s ``execute_sequential_buffer_threshold``,
+#: not configurable).  Above it, each of the step's hundreds of small kernels is scheduled through
+#: the thread pool and a loop runs about 4x slower, so the forward pass of the adjoint stores the
+#: states in inner chunks small enough to stay under it.
+_SEQUENTIAL_BUFFER_BYTES = 512
 
 
 def chunking(n_steps: int, chunk: int | None = None) -> tuple[int, int]:
@@ -62,11 +88,157 @@ def chunking(n_steps: int, chunk: int | None = None) -> tuple[int, int]:
     return m, c
 
 
+# ---- discrete adjoint with batched step Jacobians (checkpoint="adjoint") -------------------------
+
+
+def _ravel_state(y):
+    """State pytree ((q_0..), (qd_0..)) → (..., d) array, q first."""
+    return jnp.stack(tuple(y[0]) + tuple(y[1]), axis=-1)
+
+
+def _unravel_state(v, nq: int):
+    return (tuple(v[..., j] for j in range(nq)), tuple(v[..., nq + j] for j in range(nq)))
+
+
+_LINK_FIELDS = tuple(f.name for f in dataclasses.fields(LinkConstants))
+
+
+def _params_tree(params: dynamics.StepParams):
+    """StepParams → a plain pytree of float arrays (LinkConstants is not a pytree node)."""
+    links = tuple(getattr(params.links, name) for name in _LINK_FIELDS)
+    tree = (links, params.stiffness, params.emf_damping, params.torque_sin, params.torque_cos,
+            params.omega_drive)
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(float)), tree)
+
+
+def _params_from_tree(tree) -> dynamics.StepParams:
+    links = LinkConstants(**dict(zip(_LINK_FIELDS, tree[0])))
+    return dynamics.StepParams(links, *tree[1:])
+
+
+def _store_chunking(n: int, dtype, lanes: int) -> tuple[int, int]:
+    """(outer, inner) loop lengths for storing ``n`` states: each stored leaf of the inner loop is
+    ``lanes × inner`` scalars, kept within :data:`_SEQUENTIAL_BUFFER_BYTES` when possible."""
+    per_leaf = _SEQUENTIAL_BUFFER_BYTES // (jnp.dtype(dtype).itemsize * max(1, lanes))
+    return chunking(n, per_leaf if per_leaf >= 1 else 64)
+
+
+def _forward_states(model, gait, y0, n, dt, method, lanes):
+    """States 0..n of the swim as an (n+1, d) array (RK4 steps exactly as the rollout takes them)."""
+    f = _vector_field(dynamics.step_params(model, gait))
+    step = get_step(method)
+    m, c = _store_chunking(n, y0[0][0].dtype, lanes)
+    pad = m * c != n
+
+    def inner(carry, _):
+        i, y = carry
+        y_new = step(f, i * dt, y, dt)
+        if pad:  # steps past n pass the state through
+            live = i < n
+            y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), y_new, y)
+        return (i + 1, y_new), y_new
+
+    def outer(carry, _):
+        return jax.lax.scan(inner, carry, None, length=c)
+
+    # A carried step counter, not scanned-over indices: an index array of N entries would be a
+    # buffer over the sequential-execution threshold in the loop body.
+    _, ys = jax.lax.scan(outer, (jnp.zeros((), jnp.int32), y0), None, length=m)
+    states = _ravel_state(jax.tree_util.tree_map(lambda a: a.reshape(m * c), ys))  # states 1..m·c
+    return jnp.concatenate([_ravel_state(y0)[None], states[:n]], axis=0)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5, 6, 7))
+def _trajectory(model, gait, y0, n, dt, method, block, lanes):
+    """(n+1, d) states of the swim; differentiable in (model, gait, y0) by the batched adjoint."""
+    return _forward_states(model, gait, y0, n, dt, method, lanes)
+
+
+def _trajectory_fwd(model, gait, y0, n, dt, method, block, lanes):
+    states = _forward_states(model, gait, y0, n, dt, method, lanes)
+    return states, (model, gait, states)
+
+
+def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
+    model, gait, states = res
+    d = states.shape[-1]
+    nq = d // 2
+    step = get_step(method)
+    k = min(block, n)
+    nb = -(-n // k)
+    total = nb * k
+    # Step i maps state i to i+1 (i = 0..total-1); steps past n are padding: their states are
+    # state n (finite) and their adjoints are zero, so they contribute exactly nothing.
+    ys = states[:n]
+    lam_in = states_bar[1:]  # ȳ of state i+1, by step i
+    if total > n:
+        ys = jnp.concatenate([ys, jnp.broadcast_to(states[n], (total - n, d))])
+        lam_in = jnp.concatenate([lam_in, jnp.zeros((total - n, d), states_bar.dtype)])
+    ts = jnp.arange(total) * dt  # the same i·dt as the forward pass
+    ptree, pullback = jax.vjp(lambda m, g: _params_tree(dynamics.step_params(m, g)), model, gait)
+
+    def flat_step(pt, v, t):
+        return _ravel_state(step(_vector_field(_params_from_tree(pt)), t, _unravel_state(v, nq), dt))
+
+    def one_block(carry, xs):
+        g, acc = carry  # g = J_{i}ᵀ λ_{i+1} flowing into the block from the later steps
+        yb, tb, lb = xs
+        # (1) the block's step Jacobians, one vmapped forward-mode call: (k, d, d)
+        jac = jax.vmap(jax.jacfwd(lambda v, t: flat_step(ptree, v, t)))(yb, tb)
+
+        # (2) the adjoint recursion through the block, latest step first
+        def back(g, x):
+            jk, lk = x
+            lam = lk + g  # λ_{i+1}
+            return lam @ jk, lam
+
+        g, lams = jax.lax.scan(back, g, (jac, lb), reverse=True)
+        # (3) Σ_i λ_{i+1}ᵀ ∂step_i/∂params, one vmapped reverse-mode call.  The parameters are
+        # broadcast per step so the transposed program has no reductions inside; summed after.
+        pk = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (yb.shape[0],) + jnp.shape(x)), ptree)
+        per = jax.vmap(jax.grad(lambda pt, v, t, lam: jnp.dot(flat_step(pt, v, t), lam)))(pk, yb, tb, lams)
+        acc = jax.tree_util.tree_map(lambda a, p: a + jnp.sum(p, axis=0), acc, per)
+        return (g, acc), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, ptree)
+    xs = (ys.reshape(nb, k, d), ts.reshape(nb, k), lam_in.reshape(nb, k, d))
+    (g, acc), _ = jax.lax.scan(one_block, (jnp.zeros((d,), states.dtype), zero), xs, reverse=True)
+    model_bar, gait_bar = pullback(acc)
+    return model_bar, gait_bar, _unravel_state(states_bar[0] + g, nq)
+
+
+_trajectory.defvjp(_trajectory_fwd, _trajectory_bwd)
+
+
+def _reward_adjoint(model, gait, options, state, block, lanes):
+    y0 = _initial(model, state)
+    n = options.n_steps
+    n1 = n - options.n_window
+    states = _trajectory(model, gait, y0, n, options.dt, options.method, block, lanes)
+    links = dynamics.step_params(model, gait).links
+    nq = len(y0[0])
+    com0 = centre_of_mass(links, tuple(states[n1, j] for j in range(nq)))
+    com1 = centre_of_mass(links, tuple(states[n, j] for j in range(nq)))
+    psi = states[n1 + 1:, 2]  # headings of the window's states n1+1..n
+    hc, hs = jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi))
+    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
+    return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * options.window)
+
+
 def _reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | None = None,
-                 checkpoint: str = "chunks", chunk: int | None = None, remat_step: bool = True):
-    """The paper's reward (m/s), integrated with a (checkpointed) scan; differentiable."""
+                 checkpoint: str = "adjoint", chunk: int | None = None, remat_step: bool = True,
+                 lanes: int = 1):
+    """The paper's reward (m/s), differentiable; ``checkpoint`` picks how reverse mode runs.
+
+    ``chunk``: steps per block (``"adjoint"``, default :data:`ADJOINT_BLOCK`) or per checkpointed
+    chunk (``"chunks"``, default ≈ √N).  ``lanes``: how many rollouts the caller vmaps together (a
+    static hint for the adjoint's state storage, see :data:`_SEQUENTIAL_BUFFER_BYTES`)."""
     if checkpoint not in CHECKPOINT_MODES:
         raise ValueError(f"checkpoint must be one of {', '.join(CHECKPOINT_MODES)}, got {checkpoint!r}")
+    if chunk is not None and not (isinstance(chunk, int) and chunk >= 1):
+        raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+    if checkpoint == "adjoint":
+        return _reward_adjoint(model, gait, options, state, chunk or ADJOINT_BLOCK, lanes)
     params = dynamics.step_params(model, gait)
     f = _vector_field(params)
     step = get_step(options.method)
@@ -123,19 +295,23 @@ def _reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | N
     return ((com1[0] - cx) * hc + (com1[1] - cy) * hs) / (norm * options.window)
 
 
-reward = jit(_reward_scan, static_argnames=("options", "checkpoint", "chunk", "remat_step"))
+reward = jit(_reward_scan, static_argnames=("options", "checkpoint", "chunk", "remat_step", "lanes"))
 reward.__doc__ = """Forward reward (m/s) through this module's scan (same value as ``mj.reward``)."""
 
 
-def _value_and_grad(model, gait, options, checkpoint="chunks", chunk=None, remat_step=True):
-    fn = lambda m, g: _reward_scan(m, g, options, None, checkpoint, chunk, remat_step)  # noqa: E731
+def _value_and_grad(model, gait, options, checkpoint="adjoint", chunk=None, remat_step=True, lanes=1):
+    fn = lambda m, g: _reward_scan(m, g, options, None, checkpoint, chunk, remat_step, lanes)  # noqa: E731
     value, (gm, gg) = jax.value_and_grad(fn, argnums=(0, 1))(model, gait)
     return value, gm, gg
 
 
 @jit(static_argnames=("options", "checkpoint", "chunk", "remat_step"))
-def _batch_value_and_grad(model, gaits, options, checkpoint="chunks", chunk=None, remat_step=True):
-    return jax.vmap(lambda g: _value_and_grad(model, g, options, checkpoint, chunk, remat_step))(gaits)
+def _batch_value_and_grad(model, gaits, options, checkpoint="adjoint", chunk=None, remat_step=True):
+    # Model leaves with a leading axis (stack_models) are vmapped with the gaits; scalar leaves are
+    # shared (in_axes None), which is the original one-model kernel unchanged.
+    lanes = int(np.shape(gaits.frequency)[0])
+    return jax.vmap(lambda m, g: _value_and_grad(m, g, options, checkpoint, chunk, remat_step, lanes),
+                    in_axes=(_batch_axes(model), 0))(model, gaits)
 
 
 def _as_float(tree):
@@ -143,10 +319,13 @@ def _as_float(tree):
 
 
 def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
-                          checkpoint: str = "chunks", chunk: int | None = None, remat_step: bool = True):
-    """Rewards (B,) and gradients of a batch of gaits (leading axis B) sharing one model, in one
-    jitted, vmapped call: ``(rewards, grad_model, grad_gait)`` where every leaf of ``grad_model``
-    (a :class:`Model`) and ``grad_gait`` (a :class:`Gait`) has a leading axis B.
+                          checkpoint: str = "adjoint", chunk: int | None = None, remat_step: bool = True):
+    """Rewards (B,) and gradients of a batch of gaits (leading axis B), in one jitted, vmapped call:
+    ``(rewards, grad_model, grad_gait)`` where every leaf of ``grad_model`` (a :class:`Model`) and
+    ``grad_gait`` (a :class:`Gait`) has a leading axis B.
+
+    ``model`` is shared by the batch, or, as in :func:`mubot_jax.batch_rewards`, has length-B
+    leaves (one model per rollout, from :func:`mubot_jax.stack_models`, e.g. a C_a × C_p grid).
 
     This is the one compiled gradient kernel of the module (:func:`reward_and_grad` calls it with
     B = 1, :func:`optimize_gait` with B = restarts), so equal (options, checkpoint, B) share one
@@ -155,14 +334,16 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
 
 
 def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions(), *,
-                    checkpoint: str = "chunks", chunk: int | None = None, remat_step: bool = True):
+                    checkpoint: str = "adjoint", chunk: int | None = None, remat_step: bool = True):
     """``(reward, grad_model, grad_gait)``: the reward (m/s) and its gradient w.r.t. every leaf of
     the model (a :class:`Model` of partial derivatives: ``.ca``, ``.cp``, ``.stiffness`` (per N·m/rad
     of K̃_b), ``.resistance`` …) and of the gait (a :class:`Gait`: ``.amplitude`` per V, ``.phase``
     per cycle — entry 0 is 0, Ψ_1 is ignored — and ``.frequency`` per Hz).
 
-    ``checkpoint``: ``"chunks"`` (√N checkpointing, default) or ``"none"``; ``chunk``: steps per
-    chunk (default ≈ √N); ``remat_step``: also recompute each RK4 step inside a chunk."""
+    ``checkpoint``: ``"adjoint"`` (batched discrete adjoint, default), ``"chunks"`` (√N
+    checkpointing) or ``"none"`` (see the module docstring); ``chunk``: steps per adjoint block
+    (default :data:`ADJOINT_BLOCK`) or per checkpointed chunk (default ≈ √N); ``remat_step``
+    (``"chunks"`` only): also recompute each RK4 step inside a chunk."""
     gaits = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], gait)
     v, gm, gg = batch_reward_and_grad(model, gaits, options, checkpoint=checkpoint, chunk=chunk,
                                       remat_step=remat_step)
@@ -187,6 +368,35 @@ def sensitivities(model: Model, gait: Gait, options: SimOptions = SimOptions(), 
         "dU_dKb_hat": dk * ar**4 / 1e3,
         "dU_dstiffness_nm": dk,
         "dU_dR": float(gm.resistance),
+    }
+
+
+def batch_sensitivities(model: Model, gaits: Gait, options: SimOptions = SimOptions(), **kw) -> dict:
+    """:func:`sensitivities` for a batch, in one jitted, vmapped reverse-mode call.
+
+    Args:
+      model: a :class:`Model` shared by the batch, or with length-B leaves (one model per rollout,
+        from :func:`mubot_jax.stack_models`, e.g. every point of a C_a × C_p grid).
+      gaits: a :class:`Gait` with leading axis B (amplitude (B, NoA) V, phase (B, NoA) cycles,
+        frequency (B,) Hz).
+      options: :class:`SimOptions` (static: equal options and B reuse one compilation).
+      kw: go to :func:`batch_reward_and_grad` (``checkpoint``, ``chunk``, ``remat_step``).
+
+    Returns:
+      a dict of numpy arrays of shape (B,): ``reward`` (m/s), ``dU_dCa``, ``dU_dCp`` (m/s per unit
+      coefficient), ``dU_dKb_hat`` (m/s per N·mm/rad of K̂_b), ``dU_dstiffness_nm`` (m/s per N·m/rad
+      of K̃_b), ``dU_dR`` (m/s per Ω).  NaN marks a rollout that diverged.
+    """
+    value, gm, _ = batch_reward_and_grad(model, gaits, options, **kw)
+    ar = np.asarray(model.aspect_ratio, dtype=float)
+    dk = np.asarray(gm.stiffness, dtype=float)
+    return {
+        "reward": np.asarray(value, dtype=float),
+        "dU_dCa": np.asarray(gm.ca, dtype=float),
+        "dU_dCp": np.asarray(gm.cp, dtype=float),
+        "dU_dKb_hat": dk * ar**4 / 1e3,
+        "dU_dstiffness_nm": dk,
+        "dU_dR": np.asarray(gm.resistance, dtype=float),
     }
 
 
@@ -216,7 +426,7 @@ def _z_pullback(z, grad_gait, config):
     return vjp(grad_gait)[0]
 
 
-def batch_value_and_grad_z(model, z, options, config, checkpoint="chunks", chunk=None, remat_step=True):
+def batch_value_and_grad_z(model, z, options, config, checkpoint="adjoint", chunk=None, remat_step=True):
     """Rewards (B,) and ∂reward/∂z (B, 2·NoA) for a batch of unbounded parameter vectors z (B, 2·NoA)
     (through :func:`batch_reward_and_grad`, then the vjp of the mapping)."""
     z = jnp.asarray(z, dtype=jnp.result_type(float))
@@ -292,7 +502,7 @@ def _check_search(model: Model, config, restarts, **counts):
 def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *, restarts: int = 4,
                   steps: int = 100, optimizer: str = "adam", learning_rate: float = 0.05,
                   clip: float | None = None, config: ephe.EPHEConfig | None = None, z0=None,
-                  checkpoint: str = "chunks", chunk: int | None = None, remat_step: bool = True,
+                  checkpoint: str = "adjoint", chunk: int | None = None, remat_step: bool = True,
                   callback: Callable[[int, np.ndarray, np.ndarray], Any] | None = None) -> GradResult:
     """Gradient ascent on the reward from ``restarts`` random starts, vmapped in one call per step.
 
