@@ -66,7 +66,11 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
     from matplotlib import animation as manim
-    from tqdm.auto import tqdm
+
+    if progress:  # tqdm.auto warns in notebooks without ipywidgets even when disabled
+        from tqdm.auto import tqdm
+    else:
+        from tqdm import tqdm
 
     t = np.asarray(t, dtype=float)
     points = np.asarray(points, dtype=float)
