@@ -475,6 +475,7 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
     wall = time.perf_counter() - t0
     rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
     if log is not None:
-        print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, "
-              f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)", file=log)
+        work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
+                "no updates left to run (finished earlier; re-analysed and re-reported)")
+        print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, {work}", file=log)
     return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows)}
