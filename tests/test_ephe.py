@@ -68,16 +68,18 @@ def test_mapping_bounds_and_inverse():
     z = jnp.asarray(np.random.default_rng(2).normal(size=(100, 4)) * 5)
     g = np.asarray(ephe.to_gait_vector(z, CFG))
     amp, ph, f = g[:, [0, 2]], g[:, 1], g[:, 3]
-    assert amp.min() >= 0 and amp.max() <= ephe.AMPLITUDE_MAX
+    assert amp.min() >= 0 and amp.max() <= CFG.amplitude_max
     assert ph.min() >= 0 and ph.max() < 1
-    assert f.min() >= ephe.FREQUENCY_MIN and f.max() <= ephe.FREQUENCY_MAX
-    gamma = np.array([1.0, 0.3, 4.0, 2.0])
+    assert f.min() >= CFG.frequency_min and f.max() <= CFG.frequency_max
+    gamma = np.array([0.4 * CFG.amplitude_max, 0.3, 0.8 * CFG.amplitude_max, 2.0])
     back = ephe.to_gait_vector(ephe.from_gait_vector(gamma, CFG), CFG)
     np.testing.assert_allclose(np.asarray(back), gamma, rtol=1e-12)
 
 
 def test_converges_on_concave_quadratic_and_is_deterministic():
-    cfg = ephe.EPHEConfig(noa=2)  # paper defaults M = 50, K = 25
+    # paper defaults M = 50, K = 25; a 5 V cap so the analytic optimum below lies inside the bounds
+    # (the algorithm does not depend on the calibrated cap)
+    cfg = ephe.EPHEConfig(noa=2, amplitude_max=5.0)
     target = jnp.asarray([3.0, 0.7, 1.5, 1.8])  # e1, Ψ2, e2, f
     scale = jnp.asarray([1 / 5.0, 1.0, 1 / 5.0, 1 / 2.0])
 
