@@ -1,19 +1,24 @@
 """Cost of a reward gradient vs the forward reward: time ratio (goal <= 5) and memory.
 
     python benchmarks/grad_cost.py                       # NoA 4, HM-3, H, 6 s swim (issue #4)
-    python benchmarks/grad_cost.py --noa 2 --duration 1 --variants chunks,none
+    python benchmarks/grad_cost.py --batch 12            # the optimiser's batch (3 seeds x 4 restarts)
+    python benchmarks/grad_cost.py --noa 2 --duration 1 --variants forward,adjoint,chunks,none
 
 For each variant it compiles (ahead of time, timed), reads ``Compiled.memory_analysis()`` (temp
 buffer = XLA's peak scratch for that call, which is where reverse-mode residuals live), then times
 ``--repeats`` calls (median, after one warm call).  Variants:
 
-* ``forward``     — ``mj.reward`` (the library's fori_loop rollout), the baseline of every ratio;
-* ``chunks``      — ``gradients.reward_and_grad``: √N chunks, each chunk and each step checkpointed;
+* ``forward``     — ``mj.batch_rewards`` (the library's fori_loop rollout), the baseline of every ratio;
+* ``adjoint``     — ``gradients.batch_reward_and_grad`` (default mode): stored states, batched step
+  Jacobians per block of ``--chunk`` steps (default ``gradients.ADJOINT_BLOCK``), adjoint recursion;
+* ``chunks``      — √N chunks, each chunk and each step checkpointed (``checkpoint="chunks"``);
 * ``chunks-noremat`` — √N chunks checkpointed, steps inside a chunk not;
 * ``none``        — plain scan, no checkpointing (stores every step's intermediates).
 
-Ratios are gradient time ÷ forward time at the same batch (``--batch``).  Also prints the process's
-peak RSS (``resource.getrusage``), which includes compilation.
+Ratios are gradient time ÷ forward time at the same batch (``--batch``).  Timing: every variant is
+compiled first, then the variants are timed in interleaved rounds and each keeps its fastest
+call (``--repeats`` rounds), so load from other processes on a shared machine biases all of them
+alike.  Also prints the process's peak RSS (``resource.getrusage``), which includes compilation.
 """
 
 from __future__ import annotations
@@ -21,7 +26,6 @@ from __future__ import annotations
 import argparse
 import os
 import resource
-import statistics
 import sys
 import time
 
@@ -58,8 +62,10 @@ def main(argv=None):
     p.add_argument("--dt", type=float, default=4e-3)
     p.add_argument("--batch", type=int, default=1, help="gaits per call (vmapped)")
     p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--variants", default="forward,chunks,none",
-                   help="comma list of forward, chunks, chunks-noremat, none")
+    p.add_argument("--variants", default="forward,adjoint,chunks",
+                   help="comma list of forward, adjoint, chunks, chunks-noremat, none")
+    p.add_argument("--chunk", type=int, default=None,
+                   help="steps per adjoint block / checkpointed chunk (default: each mode's own)")
     p.add_argument("--x64", action="store_true", help="float64 (default float32, the library's default)")
     args = p.parse_args(argv)
     if args.x64:
@@ -69,9 +75,11 @@ def main(argv=None):
     model = gradients._as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
     base = mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0)
     gaits = gradients._as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
-    m, c = gradients.chunking(opts.n_steps)
+    m, c = gradients.chunking(opts.n_steps, args.chunk)
+    block = args.chunk or gradients.ADJOINT_BLOCK
     print(f"case: NoA {args.noa}, {args.hm}, {args.stiffness}; {opts.duration:g} s swim = {opts.n_steps} RK4 steps "
-          f"(dt {opts.dt:g}); batch {args.batch}; chunks {m} x {c} steps; dtype {jnp.result_type(float)}")
+          f"(dt {opts.dt:g}); batch {args.batch}; adjoint blocks of {block} steps; chunks {m} x {c} steps; "
+          f"dtype {jnp.result_type(float)}")
 
     def forward_fn():
         f = rollout._batch_rewards
@@ -79,38 +87,45 @@ def main(argv=None):
 
     def grad_fn(checkpoint, remat):
         f = gradients._batch_value_and_grad
-        return f, (model, gaits), {"options": opts, "checkpoint": checkpoint, "chunk": None, "remat_step": remat}
+        return f, (model, gaits), {"options": opts, "checkpoint": checkpoint, "chunk": args.chunk, "remat_step": remat}
 
     table = {
         "forward": forward_fn,
+        "adjoint": lambda: grad_fn("adjoint", True),
         "chunks": lambda: grad_fn("chunks", True),
         "chunks-noremat": lambda: grad_fn("chunks", False),
         "none": lambda: grad_fn("none", True),
     }
-    rows = []
-    fwd_time = None
-    for name in [v.strip() for v in args.variants.split(",") if v.strip()]:
+    names = [v.strip() for v in args.variants.split(",") if v.strip()]
+    if "forward" not in names:
+        names.insert(0, "forward")
+    compiled, info = {}, {}
+    for name in names:
         f, a, kw = table[name]()
         t0 = time.perf_counter()
-        compiled = f.lower(*a, **kw).compile()
-        t_compile = time.perf_counter() - t0
-        mem = _mem(compiled)
-        jax.block_until_ready(compiled(*a))
-        ts = []
-        for _ in range(args.repeats):
+        c = f.lower(*a, **kw).compile()
+        info[name] = (time.perf_counter() - t0, _mem(c), _rss_mib())
+        compiled[name] = (c, a)
+        jax.block_until_ready(c(*a))
+        print(f"{name:15s} compiled in {info[name][0]:7.1f} s; peak RSS so far {info[name][2]:.0f} MiB", flush=True)
+    best = {name: float("inf") for name in names}
+    for _ in range(args.repeats):
+        for name in names:
+            c, a = compiled[name]
             t0 = time.perf_counter()
-            jax.block_until_ready(compiled(*a))
-            ts.append(time.perf_counter() - t0)
-        t = statistics.median(ts)
-        if name == "forward":
-            fwd_time = t
-        ratio = t / fwd_time if fwd_time else float("nan")
+            jax.block_until_ready(c(*a))
+            best[name] = min(best[name], time.perf_counter() - t0)
+    rows = []
+    for name in names:
+        t_compile, mem, rss = info[name]
+        t = best[name]
+        ratio = t / best["forward"]
         temp = f"{mem['temp'] / 2**20:.2f}" if mem else "n/a"
-        rows.append((name, t_compile, t, ratio, temp, _rss_mib()))
+        rows.append((name, t_compile, t, ratio, temp, rss))
         print(f"{name:15s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
-              f"temp {temp} MiB  peak RSS so far {_rss_mib():.0f} MiB", flush=True)
+              f"temp {temp} MiB  peak RSS after its compile {rss:.0f} MiB", flush=True)
     print()
-    print("| variant | compile (s) | run (ms) | grad/forward | XLA temp (MiB) | peak RSS so far (MiB) |")
+    print("| variant | compile (s) | run (ms) | grad/forward | XLA temp (MiB) | peak RSS after compile (MiB) |")
     print("|---|---:|---:|---:|---:|---:|")
     for name, tc, t, r, temp, rss in rows:
         print(f"| {name} | {tc:.1f} | {1e3 * t:.2f} | {r:.2f} | {temp} | {rss:.0f} |")

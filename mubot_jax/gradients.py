@@ -58,9 +58,10 @@ from .rollout import SimOptions, State, _batch_axes, _initial, _vector_field, ce
 CHECKPOINT_MODES = ("adjoint", "chunks", "none")
 
 #: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
-#: Measured (benchmarks/grad_cost.py, NoA 4, 6 s): the cost is flat from 128 to 512 steps;
-#: 128 keeps one block's Jacobians and batched intermediates to a few MB.
-ADJOINT_BLOCK = 128
+#: Measured with benchmarks/grad_cost.py (NoA 4, 6 s swim, float32, 2-core CPU): gradient ÷
+#: forward 2.2 at one rollout and about 6 at 12, with 64 → 512 steps per block within ±10 % of
+#: that; 256 keeps one block's Jacobians and batched intermediates to about 3 MB per rollout.
+ADJOINT_BLOCK = 256
 
 #: XLA:CPU runs a loop body sequentially, without thread-pool hand-offs, only when every buffer the
 #: body touches is at most this many bytes (``ThunkExecutor``'s ``execute_sequential_buffer_threshold``,

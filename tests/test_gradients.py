@@ -1,9 +1,11 @@
-"""Differentiable gaits (mubot_jax.gradients): gradients vs central finite differences through a full
-(short) rollout, checkpointed == un-checkpointed, no NaN at the bounds, the optimiser improves.
+"""Differentiable gaits (mubot_jax.gradients): gradients and the sensitivities ∂U/∂Ca, ∂U/∂Cp,
+∂U/∂K̂b, ∂U/∂R vs central finite differences through a full (short) rollout in float64, the three
+reverse-mode strategies agree, no NaN at the bounds, the optimiser improves.
 
-Gradient compilations are expensive (about a minute each on a 2-core CPU), so every gradient test
-shares one compiled kernel: NoA 2, a 0.5 s swim (reward on the last 0.2 s), batches of B = 2.
-Only the checkpointed-vs-un-checkpointed comparison compiles two more, at NoA 1.
+Gradient compilations are expensive (tens of seconds each on a 2-core CPU), so every gradient test
+at NoA 2 shares one compiled kernel (the default ``checkpoint="adjoint"``): NoA 2, a 0.5 s swim
+(reward on the last 0.2 s), batches of B = 2.  Only the comparison of the three strategies
+compiles three more, at NoA 1.
 """
 
 from __future__ import annotations
@@ -110,28 +112,49 @@ def test_model_gradient_matches_finite_differences(model, gaits, grads):
         assert abs(fd - ad) <= 1e-4 * abs(fd) + 1e-6 * u / abs(x0), (name, fd, ad)
 
 
-def test_sensitivities_units(model, gaits, grads):
-    """∂U/∂K̂b = ∂U/∂K̃b · AR⁴/10³ (K̂b in N·mm/rad): checked by finite differences in K̂b."""
-    _, gm, _ = grads
+def test_batch_sensitivities_match_finite_differences(model, gaits, grads):
+    """The sensitivity API (∂U/∂Ca, ∂U/∂Cp, ∂U/∂K̂b per N·mm/rad, ∂U/∂R) vs central differences of
+    the forward reward, for both gaits of the batch (same compiled kernel as ``grads``)."""
+    sens = gradients.batch_sensitivities(model, gaits, OPTS)
+    np.testing.assert_allclose(sens["reward"], np.asarray(grads[0]), rtol=0, atol=0)
     ar = float(model.aspect_ratio)
     k_hat = float(model.normalized_stiffness_nmm)
-    d_hat = float(gm.stiffness[0]) * ar**4 / 1e3
-    g0 = _gait(gaits, 0)
-    h = 1e-5 * k_hat
-    fd = _central(lambda kh: _fwd(dataclasses.replace(model, stiffness=kh * ar**4 / 1e3), g0), k_hat, h)
-    assert abs(fd - d_hat) <= 1e-4 * abs(fd) + 1e-12
+    perturb = {
+        "dU_dCa": (float(model.ca), lambda x: dataclasses.replace(model, ca=x)),
+        "dU_dCp": (float(model.cp), lambda x: dataclasses.replace(model, cp=x)),
+        "dU_dKb_hat": (k_hat, lambda x: dataclasses.replace(model, stiffness=x * ar**4 / 1e3)),
+        "dU_dR": (float(model.resistance), lambda x: dataclasses.replace(model, resistance=x)),
+    }
+    for b in range(2):
+        g0 = _gait(gaits, b)
+        u = abs(_fwd(model, g0))
+        for key, (x0, make) in perturb.items():
+            fd = _central(lambda x, make=make, g0=g0: _fwd(make(x), g0), x0, 1e-5 * abs(x0))
+            ad = float(sens[key][b])
+            assert np.isfinite(ad) and abs(fd) > 1e-9 * u / abs(x0), (key, b, fd)
+            assert abs(fd - ad) <= 1e-4 * abs(fd) + 1e-6 * u / abs(x0), (key, b, fd, ad)
+    # unit bookkeeping: per N·mm/rad of K̂b = per N·m/rad of K̃b × AR⁴/10³
+    np.testing.assert_allclose(sens["dU_dKb_hat"], sens["dU_dstiffness_nm"] * ar**4 / 1e3, rtol=1e-14)
+    np.testing.assert_allclose(sens["dU_dstiffness_nm"], np.asarray(grads[1].stiffness), rtol=1e-14)
 
 
-def test_checkpointed_equals_uncheckpointed():
-    """√N-chunk checkpointing changes memory, not values.  At NoA 1 (one swimmer): the
-    un-checkpointed reverse pass is the slowest kernel to compile (≈300 s at NoA 2 here)."""
+def test_reverse_mode_strategies_agree():
+    """The batched adjoint (blocks of 8 steps: 16 blocks, the last one padded), √N-chunk
+    checkpointing (chunks of 8, last padded) and the plain un-checkpointed scan give the same
+    reward and gradients: they change cost and memory, not values.  At NoA 1 (one swimmer), where
+    the kernels compile fastest; ``sensitivities`` (B = 1) reuses the adjoint kernel."""
     model1 = _f64(mj.make_model(noa=1, stiffness="H", hm="HM-3"))
     gaits1 = _f64(mj.Gait(amplitude=np.array([[3.5]]), phase=np.array([[0.0]]), frequency=np.array([1.9])))
-    v1, gm1, gg1 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, chunk=8)  # 16 chunks, last padded
     v0, gm0, gg0 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, checkpoint="none")
-    np.testing.assert_allclose(np.asarray(v1), np.asarray(v0), rtol=1e-12, atol=1e-15)
-    for a, b in zip(jax.tree_util.tree_leaves((gm1, gg1)), jax.tree_util.tree_leaves((gm0, gg0))):
-        np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14)
+    for mode in ("adjoint", "chunks"):
+        v1, gm1, gg1 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, checkpoint=mode, chunk=8)
+        np.testing.assert_allclose(np.asarray(v1), np.asarray(v0), rtol=1e-12, atol=1e-15)
+        for a, b in zip(jax.tree_util.tree_leaves((gm1, gg1)), jax.tree_util.tree_leaves((gm0, gg0))):
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14, err_msg=mode)
+    sens = gradients.sensitivities(model1, _gait(gaits1, 0), OPTS, chunk=8)
+    np.testing.assert_allclose(sens["dU_dCa"], float(gm0.ca[0]), rtol=1e-9)
+    np.testing.assert_allclose(sens["dU_dR"], float(gm0.resistance[0]), rtol=1e-9)
+    np.testing.assert_allclose(sens["reward"], float(v0[0]), rtol=1e-12)
 
 
 def test_no_nan_gradients_at_the_bounds(model):

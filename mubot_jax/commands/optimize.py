@@ -45,8 +45,9 @@ def register(subparsers) -> None:
     g.add_argument("--optimizer", default="adam", help="optax optimiser: adam (default), sgd, lion, adamw, rmsprop, adabelief")
     g.add_argument("--lr", type=float, default=0.05, help="learning rate in the unbounded space (default 0.05)")
     g.add_argument("--clip", type=float, default=None, help="clip the raw gradient's global norm (default off)")
-    g.add_argument("--checkpoint", choices=("chunks", "none"), default="chunks",
-                   help="reverse-mode memory: chunks (√N checkpointing, default) or none")
+    g.add_argument("--checkpoint", choices=("adjoint", "chunks", "none"), default="adjoint",
+                   help="how reverse mode runs: adjoint (batched discrete adjoint, stores the states; default), "
+                        "chunks (√N checkpointing) or none (stores every step)")
     e = p.add_argument_group("EPHE (--method ephe)")
     e.add_argument("--rollouts", type=int, default=50, help="rollouts per update M (default 50)")
     e.add_argument("--elite", type=int, default=None, help="best rollouts used K (default M/2)")
