@@ -25,3 +25,26 @@ def banner() -> str:
         f"python {platform.python_version()} | jax {jax.__version__} | jaxlib {jaxlib.__version__} | numpy {numpy.__version__}\n"
         f"devices: {jax.devices()} | XLA_FLAGS={os.environ.get('XLA_FLAGS', '')!r} | x64={jax.config.jax_enable_x64}"
     )
+
+
+#: Random benchmark gaits: amplitudes U(0, 5) V, phases U(0, 1), frequencies U(0.5, 2.5) Hz — the
+#: workload every quoted benchmark number was measured with (a rollout's cost does not depend on
+#: the gait; 5 V is above the calibrated cap, so these swims are at least as vigorous as EPHE's).
+GAIT_RANGES = {"amplitude": (0.0, 5.0), "phase": (0.0, 1.0), "frequency": (0.5, 2.5)}
+
+
+def random_gait_arrays(rng, batch: int, noa: int):
+    """(amplitude (B, NoA) V, phase (B, NoA) cycles, frequency (B,) Hz) as numpy arrays, drawn in
+    that order from ``rng`` (a ``numpy.random.Generator``)."""
+    (a0, a1), (p0, p1), (f0, f1) = GAIT_RANGES["amplitude"], GAIT_RANGES["phase"], GAIT_RANGES["frequency"]
+    return rng.uniform(a0, a1, (batch, noa)), rng.uniform(p0, p1, (batch, noa)), rng.uniform(f0, f1, batch)
+
+
+def random_gaits(rng, batch: int, noa: int, dtype="float32"):
+    """:func:`random_gait_arrays` as a batched :class:`mubot_jax.Gait` of jax arrays."""
+    import jax.numpy as jnp
+
+    import mubot_jax as mj
+
+    a, p, f = random_gait_arrays(rng, batch, noa)
+    return mj.Gait(amplitude=jnp.asarray(a, dtype), phase=jnp.asarray(p, dtype), frequency=jnp.asarray(f, dtype))

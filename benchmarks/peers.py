@@ -36,6 +36,9 @@ import subprocess
 import sys
 import time
 
+sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+from _machine import banner, random_gait_arrays, random_gaits  # noqa: E402  (imports no jax at module level)
+
 QUICK = dict(noa="2", batch="8", mj_batch=8, mj_steps=200, mjx_batch=8, mjx_steps=50, repeats=1, duration=0.4)
 
 
@@ -86,7 +89,6 @@ def _median_time(fn, repeats):
 
 def bench_ours(noa, batch, dt, vacuum, args, rng):
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     import mubot_jax as mj
@@ -99,11 +101,7 @@ def bench_ours(noa, batch, dt, vacuum, args, rng):
         model = mj.make_model(noa, "H", "HM-4")
 
     def gaits():
-        return mj.Gait(
-            amplitude=jnp.asarray(rng.uniform(0, 5, (batch, noa)), jnp.float32),
-            phase=jnp.asarray(rng.uniform(0, 1, (batch, noa)), jnp.float32),
-            frequency=jnp.asarray(rng.uniform(0.5, 2.5, batch), jnp.float32),
-        )
+        return random_gaits(rng, batch, noa)
 
     t0 = time.perf_counter()
     first = jax.block_until_ready(mj.batch_rewards(model, gaits(), opts))
@@ -138,7 +136,7 @@ def bench_mujoco(noa, fluid, args, rng):
         mj.make_model(noa, "H", None, ca=0.0, cp=0.0, cf=0.0, cd=0.0, back_emf_constant=0.0)
     m = mp.build_mujoco(model, fluid=fluid, dt=args.dt_common, integrator="RK4")
     batch, nstep = args.mj_batch, args.mj_steps
-    gait = mj.make_gait(rng.uniform(0, 5, (batch, noa)), rng.uniform(0, 1, (batch, noa)), rng.uniform(0.5, 2.5, batch))
+    gait = mj.make_gait(*random_gait_arrays(rng, batch, noa))
     ctrl = mp.step_controls(model, gait, nstep, args.dt_common)
     rest = mj.rest_state(model)
     x0 = mp.initial_states(m, rest.q, rest.qd)
@@ -186,7 +184,7 @@ def mjx_worker(spec: dict) -> dict:
     devices = jax.local_devices()
     pad = -batch % len(devices)
     total = batch + pad
-    gait = mj.make_gait(rng.uniform(0, 5, (total, noa)), rng.uniform(0, 1, (total, noa)), rng.uniform(0.5, 2.5, total))
+    gait = mj.make_gait(*random_gait_arrays(rng, total, noa))
     ctrl = np.moveaxis(mp.step_controls(model, gait, nstep, dt), 1, 0)  # (T, B, NoA): scan over time
     mx = mjx.put_model(m)
     d0 = mjx.make_data(mx)
@@ -307,9 +305,6 @@ def main() -> int:
 
     import jax
     import numpy as np
-
-    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-    from _machine import banner
 
     import mubot_jax as mj
 

@@ -32,11 +32,10 @@ def main() -> None:
         ).strip()
 
     import jax
-    import jax.numpy as jnp
     import numpy as np
 
     sys.path.insert(0, os.path.dirname(__file__))
-    from _machine import banner
+    from _machine import banner, random_gaits
 
     import mubot_jax as mj
 
@@ -52,11 +51,7 @@ def main() -> None:
             model = mj.stack_models([cases[i % 12] for i in range(batch)]) if args.stacked else cases[3]
 
             def gaits():
-                return mj.Gait(
-                    amplitude=jnp.asarray(rng.uniform(0, 5, (batch, noa)), jnp.float32),
-                    phase=jnp.asarray(rng.uniform(0, 1, (batch, noa)), jnp.float32),
-                    frequency=jnp.asarray(rng.uniform(0.5, 2.5, batch), jnp.float32),
-                )
+                return random_gaits(rng, batch, noa)
 
             t0 = time.perf_counter()
             jax.block_until_ready(mj.batch_rewards(model, gaits(), opts))

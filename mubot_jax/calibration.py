@@ -30,7 +30,7 @@ from pathlib import Path
 import numpy as np
 
 from .report import HM_ORDER, PAPER, ST_ORDER, load_cases
-from .sweep import NOA_ORDER, SweepSettings, atomic_write_bytes, atomic_write_json, case_name, run_sweep
+from .sweep import SweepSettings, atomic_write_bytes, atomic_write_json, case_name, run_sweep
 
 #: voltage caps tried by the fit, V
 FIT_GRID_V = (2.0, 2.5, 3.0, 3.5, 4.0, 5.0)
@@ -227,7 +227,6 @@ def markdown(fit: dict | None, rows: dict) -> str:
         else:
             lines += ["", f"Interpolated cap: **e_max = {fit['amplitude_max_V']} V**.", ""]
     if rows:
-        pf, ps = PAPER["fastest"], PAPER["slowest"]
         lines += ["## Sensitivity of the 36-case sweep (one change at a time)", "",
                   "NoA/HM/stiffness; speeds of the best repeat. Paper: fastest 6/HM-4/H 13.3 cm/s (0.60 BL/s), "
                   "slowest 2/HM-2/H 4.32 cm/s (0.37 BL/s).", "",
@@ -243,7 +242,6 @@ def markdown(fit: dict | None, rows: dict) -> str:
                 f"{_f(r.get('paper_fastest', {}).get('speed_cm_s'))} | {_f(r.get('paper_slowest', {}).get('speed_cm_s'))} | "
                 f"{_f(r['spearman_vs_baseline'], 2)} | {' > '.join(r['hm_order'])} | {r['speed_rises_with_noa']} | "
                 f"{r['BL_s_falls_with_noa']} | {'; '.join(f'{h}: {m}' for h, m in r['balancing'].items())} |")
-        del pf, ps
     lines.append("")
     return "\n".join(lines)
 
@@ -278,5 +276,5 @@ def run_calibration(base: SweepSettings, out="results/calibration", *, fit: bool
     return res
 
 
-__all__ = ["FIT_CASE", "FIT_GRID_V", "FIT_TARGET_CM_S", "NOA_ORDER", "fit_amplitude_cap", "interpolate_crossing",
+__all__ = ["FIT_CASE", "FIT_GRID_V", "FIT_TARGET_CM_S", "fit_amplitude_cap", "interpolate_crossing",
            "markdown", "run_calibration", "sensitivity_study", "spearman", "summarize_sweep", "variations"]

@@ -53,7 +53,7 @@ from ._jit import jit
 from .gait import Gait, vector_to_gait
 from .integrate import get_step
 from .model import LinkConstants, Model
-from .rollout import SimOptions, State, _batch_axes, _initial, _vector_field, centre_of_mass
+from .rollout import SimOptions, State, _batch_axes, _initial, _vector_field, centre_of_mass, forward_speed
 
 CHECKPOINT_MODES = ("adjoint", "chunks", "none")
 
@@ -221,9 +221,7 @@ def _reward_adjoint(model, gait, options, state, block, lanes):
     com0 = centre_of_mass(links, tuple(states[n1, j] for j in range(nq)))
     com1 = centre_of_mass(links, tuple(states[n, j] for j in range(nq)))
     psi = states[n1 + 1:, 2]  # headings of the window's states n1+1..n
-    hc, hs = jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi))
-    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
-    return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * options.window)
+    return forward_speed(com0, com1, jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi)), options.window)
 
 
 def _reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | None = None,
@@ -291,9 +289,7 @@ def _reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | N
 
         carry, _ = jax.lax.scan(outer, carry0, jnp.arange(m))
     y, hc, hs, cx, cy = carry
-    com1 = centre_of_mass(links, y[0])
-    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
-    return ((com1[0] - cx) * hc + (com1[1] - cy) * hs) / (norm * options.window)
+    return forward_speed((cx, cy), centre_of_mass(links, y[0]), hc, hs, options.window)
 
 
 reward = jit(_reward_scan, static_argnames=("options", "checkpoint", "chunk", "remat_step", "lanes"))

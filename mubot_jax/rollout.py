@@ -138,6 +138,15 @@ def centre_of_mass(links: LinkConstants, q):
     return mx / total, my / total
 
 
+def forward_speed(com0, com1, heading_cos_sum, heading_sin_sum, window):
+    """The paper's reward from its ingredients (module docstring): the COM displacement
+    ``com1 − com0`` (m) over the window, projected on the circular-mean heading whose unnormalised
+    cosine and sine sums are given, divided by ``window`` (s).  Returns m/s."""
+    hc, hs = heading_cos_sum, heading_sin_sum
+    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
+    return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * window)
+
+
 def _vector_field(params):
     def f(t, y):
         q, qd = y
@@ -199,10 +208,7 @@ def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None =
     zero = jnp.zeros_like(y0[0][0])
     y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
     com1 = centre_of_mass(params.links, y[0])
-    # Circular-mean heading over the window; forward speed = projected COM displacement / window.
-    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
-    speed = ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * options.window)
-    return speed
+    return forward_speed(com0, com1, hc, hs, options.window)
 
 
 simulate = jit(_simulate, static_argnames=("options",))
