@@ -64,9 +64,6 @@ class _BackendJit:
     def lower(self, *args, **kwargs):
         return self._get().lower(*args, **kwargs)
 
-    def __get__(self, obj, objtype=None):  # keep working as a method decorator
-        return self if obj is None else functools.partial(self, obj)
-
 
 def jit(fun=None, **kwargs):
     """``jax.jit`` with the options above (usable as a decorator, with or without arguments)."""
