@@ -7,8 +7,10 @@ last 2 s) is computed in float64 with RK4 at dt = 8, 5, 4, 2, 1 ms for a vigorou
 bounds (5 V, 2.5 Hz, 0.25 waves/segment) and, with ``--gaits-from``, for the EPHE-optimised gait
 of that case in a sweep folder (else two random gaits inside the bounds).  Printed: the change of
 the reward when dt halves, relative to max(|reward|, 1 cm/s) so near-zero speeds of poor gaits do
-not blow the ratio up; NaN where RK4 went unstable; and the drag integral's effect (exact, the
-default, vs 4- and 8-point Gauss–Legendre).
+not blow the ratio up; NaN where RK4 went unstable; and the drag integral's effect at dt = 4 ms
+(4-point Gauss–Legendre, the library's default ``n_quad=4``, and 8 points, each against the exact
+closed-form integral ``n_quad=0``).  The dt columns use the exact integral (``n_quad=0``), so they
+measure the integrator alone.
 """
 
 from __future__ import annotations
@@ -41,8 +43,7 @@ def case_gaits(noa, hm, folder, rng):
         with open(path) as f:
             case = json.load(f)
         for rep in case["repeats"]:
-            bg = rep["best_gait"]
-            g.append(mj.make_gait(bg["amplitude_V"], bg["phase_cycles"], bg["frequency_Hz"]))
+            g.append(mj.gait_from_dict(rep["best_gait"]))
     else:
         for _ in range(2):
             g.append(mj.make_gait(rng.uniform(0, 5, noa), rng.uniform(0, 1, noa), rng.uniform(0.5, 2.5)))
@@ -65,7 +66,7 @@ def main() -> None:
     for noa in [int(x) for x in args.noa.split(",")]:
         for hm in ("HM-1", "HM-2", "HM-3", "HM-4"):
             g = case_gaits(noa, hm, args.gaits_from, rng)
-            model = mj.make_model(noa, "H", hm)
+            model = mj.make_model(noa, "H", hm, n_quad=0)  # exact drag integral: the integrator alone
             r = {dt: np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=dt), shard=False)) for dt in DTS}
             row = {f"{dt * 1e3:g}->{dt * 5e2:g}ms": change(r[dt / 2], r[dt]) for dt in (4e-3, 2e-3)}
             r25 = np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=2.5e-3), shard=False))

@@ -1,6 +1,6 @@
 """Cost of a reward gradient vs the forward reward: time ratio (goal <= 5) and memory.
 
-    python benchmarks/grad_cost.py                       # NoA 4, HM-3, H, 6 s swim (issue #4)
+    python benchmarks/grad_cost.py                       # NoA 4, HM-3, H, 6 s swim
     python benchmarks/grad_cost.py --batch 12            # the optimiser's batch (3 seeds x 4 restarts)
     python benchmarks/grad_cost.py --noa 2 --duration 1 --variants forward,adjoint,chunks,none
 
@@ -8,12 +8,17 @@ For each variant it compiles (ahead of time, timed), reads ``Compiled.memory_ana
 buffer = XLA's peak scratch for that call, which is where reverse-mode residuals live), then times
 ``--repeats`` calls (median, after one warm call).  Variants:
 
-* ``forward``     — ``mj.batch_rewards`` (the library's fori_loop rollout), the baseline of every ratio;
-* ``adjoint``     — ``gradients.batch_reward_and_grad`` (default mode): stored states, batched step
-  Jacobians per block of ``--chunk`` steps (default ``gradients.ADJOINT_BLOCK``), adjoint recursion;
-* ``chunks``      — √N chunks, each chunk and each step checkpointed (``checkpoint="chunks"``);
-* ``chunks-noremat`` — √N chunks checkpointed, steps inside a chunk not;
-* ``none``        — plain scan, no checkpointing (stores every step's intermediates).
+* ``forward``     — ``rollout.batched_reward_kernel``, the jitted kernel of ``mj.batch_rewards`` (the
+  library's fori_loop rollout), the baseline of every ratio;
+* ``adjoint``     — ``gradients.batched_gradient_kernel``, the kernel of
+  ``gradients.batch_reward_and_grad``, with ``reverse=BatchedAdjoint(block)`` (the default mode):
+  stored states, batched step Jacobians per block of ``--chunk`` steps (default
+  ``adjoint.ADJOINT_BLOCK``), adjoint recursion;
+* ``chunks``      — √N chunks, each chunk and each step checkpointed
+  (``reverse=CheckpointedReverse(chunk, remat_step=True)``);
+* ``chunks-noremat`` — √N chunks checkpointed, steps inside a chunk not (``remat_step=False``);
+* ``none``        — plain scan, no checkpointing, stores every step's intermediates
+  (``reverse=PlainReverse()``).
 
 Ratios are gradient time ÷ forward time at the same batch (``--batch``).  Timing: every variant is
 compiled first, then the variants are timed in interleaved rounds and each keeps its fastest
@@ -36,7 +41,8 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import mubot_jax as mj  # noqa: E402
-from mubot_jax import gradients, rollout  # noqa: E402
+from mubot_jax.physics import adjoint, gradients, rollout  # noqa: E402
+from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse  # noqa: E402
 from _machine import banner  # noqa: E402
 
 
@@ -72,29 +78,29 @@ def main(argv=None):
         jax.config.update("jax_enable_x64", True)
     print(banner())
     opts = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
-    model = gradients._as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
+    model = gradients.as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
     base = mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0)
-    gaits = gradients._as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
-    m, c = gradients.chunking(opts.n_steps, args.chunk)
-    block = args.chunk or gradients.ADJOINT_BLOCK
+    gaits = gradients.as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
+    m, c = adjoint.chunking(opts.n_steps, args.chunk)
+    block = args.chunk or adjoint.ADJOINT_BLOCK
     print(f"case: NoA {args.noa}, {args.hm}, {args.stiffness}; {opts.duration:g} s swim = {opts.n_steps} RK4 steps "
           f"(dt {opts.dt:g}); batch {args.batch}; adjoint blocks of {block} steps; chunks {m} x {c} steps; "
           f"dtype {jnp.result_type(float)}")
 
     def forward_fn():
-        f = rollout._batch_rewards
+        f = rollout.batched_reward_kernel
         return f, (model, gaits), {"options": opts}
 
-    def grad_fn(checkpoint, remat):
-        f = gradients._batch_value_and_grad
-        return f, (model, gaits), {"options": opts, "checkpoint": checkpoint, "chunk": args.chunk, "remat_step": remat}
+    def grad_fn(reverse):
+        f = gradients.batched_gradient_kernel
+        return f, (model, gaits), {"options": opts, "reverse": reverse}
 
     table = {
         "forward": forward_fn,
-        "adjoint": lambda: grad_fn("adjoint", True),
-        "chunks": lambda: grad_fn("chunks", True),
-        "chunks-noremat": lambda: grad_fn("chunks", False),
-        "none": lambda: grad_fn("none", True),
+        "adjoint": lambda: grad_fn(BatchedAdjoint(block=block)),
+        "chunks": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=True)),
+        "chunks-noremat": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=False)),
+        "none": lambda: grad_fn(PlainReverse()),
     }
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     if "forward" not in names:

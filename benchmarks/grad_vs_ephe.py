@@ -1,4 +1,4 @@
-"""Gradient ascent vs EPHE: best reward vs simulations spent and vs wall time (issue #4).
+"""Gradient ascent vs EPHE: best reward vs simulations spent and vs wall time.
 
     python benchmarks/grad_vs_ephe.py            # full protocol (defaults below)
     python benchmarks/grad_vs_ephe.py --cases 4/HM-3/H            # one case ...
@@ -38,7 +38,12 @@ import jax.numpy as jnp  # noqa: E402
 import numpy as np  # noqa: E402
 
 import mubot_jax as mj  # noqa: E402
-from mubot_jax import ephe, gradients, rollout  # noqa: E402
+from mubot_jax.optimise import ephe  # noqa: E402
+from mubot_jax.optimise.gait_space import initial_z, z_gaits  # noqa: E402
+from mubot_jax.optimise.gradient_ascent import batch_value_and_grad_z, optimize_gait  # noqa: E402
+from mubot_jax.optimise.policy_search import optimize_gait_ephe  # noqa: E402
+from mubot_jax.physics import rollout  # noqa: E402
+from mubot_jax.physics.adjoint import REVERSE_MODES, BatchedAdjoint, reverse_mode  # noqa: E402
 from _machine import banner  # noqa: E402
 
 
@@ -47,16 +52,16 @@ def _case(text):
     return int(noa), hm.upper(), st.upper()
 
 
-def measure_ratio(model, opts, config, batch, repeats=5, checkpoint="adjoint"):
+def measure_ratio(model, opts, config, batch, repeats=5, reverse=BatchedAdjoint()):
     """(batched gradient time) / (batched forward time), same batch of ``batch`` gaits.
 
     Each is called once (compilation, timed), then ``repeats`` interleaved rounds; each keeps its
     fastest call, so load from other processes biases both alike."""
-    z = gradients.initial_z(jax.random.PRNGKey(123), config, batch)
-    gaits = gradients._z_gaits(z, config)
+    z = initial_z(jax.random.PRNGKey(123), config, batch)
+    gaits = z_gaits(z, config)
     fns = {
         "forward": lambda: rollout.batch_rewards(model, gaits, opts),
-        "grad": lambda: gradients.batch_value_and_grad_z(model, z, opts, config, checkpoint=checkpoint),
+        "grad": lambda: batch_value_and_grad_z(model, z, opts, config, reverse=reverse),
     }
     first, best = {}, {}
     for name, fn in fns.items():
@@ -80,6 +85,7 @@ def run_case(noa, hm, st, args, log, command):
     seeds = args.seeds
     key = jax.random.PRNGKey(args.seed)
     updates = max(1, args.budget // (args.rollouts))
+    reverse = reverse_mode(args.checkpoint)
     res = {"case": f"NoA {noa}/{hm}/{st}", "budget": args.budget, "command": command,
            "checkpoint": args.checkpoint, "restarts": args.restarts, "rollouts": args.rollouts}
 
@@ -87,11 +93,11 @@ def run_case(noa, hm, st, args, log, command):
     # that, like the gradient's (compiled while measuring the ratio), compilation is reported
     # separately and the wall-time curves start at the first update / step.
     t0 = time.perf_counter()
-    warm = gradients._z_gaits(jnp.zeros((seeds * args.rollouts, cfg.dim)), cfg)
+    warm = z_gaits(jnp.zeros((seeds * args.rollouts, cfg.dim)), cfg)
     jax.block_until_ready(rollout.batch_rewards(model, warm, opts))
     res["ephe_compile"] = time.perf_counter() - t0
     t0 = time.perf_counter()
-    er = gradients.optimize_gait_ephe(model, opts, key, restarts=seeds, updates=updates, config=cfg)
+    er = optimize_gait_ephe(model, opts, key, restarts=seeds, updates=updates, config=cfg)
     e_wall = time.perf_counter() - t0
     per_seed = np.maximum.accumulate(np.where(np.isfinite(er.curves), er.curves, -np.inf), axis=0)  # (U, S)
     res["ephe"] = {
@@ -105,7 +111,7 @@ def run_case(noa, hm, st, args, log, command):
     batch = seeds * args.restarts
     if args.ratio is None:
         t0 = time.perf_counter()
-        ratio, timing = measure_ratio(model, opts, cfg, batch, args.ratio_repeats, args.checkpoint)
+        ratio, timing = measure_ratio(model, opts, cfg, batch, args.ratio_repeats, reverse)
         log(f"{res['case']}: measured ratio {ratio:.2f} at batch {batch} (forward {timing['forward'][1]:.3f} s, "
             f"grad {timing['grad'][1]:.3f} s; first calls incl. compile {timing['forward'][0]:.1f} s / "
             f"{timing['grad'][0]:.1f} s)")
@@ -114,17 +120,17 @@ def run_case(noa, hm, st, args, log, command):
         ratio = args.ratio
     # compilation of the gradient kernel (already done by measure_ratio: then this is one call)
     t0 = time.perf_counter()
-    z_warm = gradients.initial_z(jax.random.PRNGKey(7), cfg, batch)
-    jax.block_until_ready(gradients.batch_value_and_grad_z(model, z_warm, opts, cfg, checkpoint=args.checkpoint))
+    z_warm = initial_z(jax.random.PRNGKey(7), cfg, batch)
+    jax.block_until_ready(batch_value_and_grad_z(model, z_warm, opts, cfg, reverse=reverse))
     res["grad_compile"] = (res["ratio_timing"]["grad"][0] if args.ratio is None else time.perf_counter() - t0)
     res["ratio"] = ratio
     cost = args.restarts * ratio  # simulations per step, per seed
     steps = max(0, int(args.budget // cost) - 1)  # steps+1 evaluations
-    z0 = np.concatenate([np.asarray(gradients.initial_z(jax.random.fold_in(key, s), cfg, args.restarts))
+    z0 = np.concatenate([np.asarray(initial_z(jax.random.fold_in(key, s), cfg, args.restarts))
                          for s in range(seeds)])
     t0 = time.perf_counter()
-    gr = gradients.optimize_gait(model, opts, restarts=batch, steps=steps, optimizer=args.optimizer,
-                                 learning_rate=args.lr, config=cfg, z0=z0, checkpoint=args.checkpoint)
+    gr = optimize_gait(model, opts, restarts=batch, steps=steps, optimizer=args.optimizer,
+                       learning_rate=args.lr, config=cfg, z0=z0, reverse=reverse)
     g_wall = time.perf_counter() - t0
     c = np.where(np.isfinite(gr.curves), gr.curves, -np.inf).reshape(steps + 1, seeds, args.restarts).max(axis=2)
     per_seed_g = np.maximum.accumulate(c, axis=0)
@@ -216,8 +222,9 @@ def main(argv=None):
     p.add_argument("--lr", type=float, default=0.05)
     p.add_argument("--ratio", type=float, default=None, help="forward-equivalent cost of a gradient (default: measure)")
     p.add_argument("--ratio-repeats", type=int, default=5, help="interleaved timing rounds for the ratio")
-    p.add_argument("--checkpoint", default="adjoint", choices=gradients.CHECKPOINT_MODES,
-                   help="how the gradient's reverse mode runs (default adjoint)")
+    p.add_argument("--checkpoint", default="adjoint", choices=tuple(REVERSE_MODES),
+                   help="how the gradient's reverse mode runs: adjoint (BatchedAdjoint, default), "
+                        "chunks (CheckpointedReverse) or none (PlainReverse), each with its default settings")
     p.add_argument("--merge", action="store_true",
                    help="keep the other entries already in <out>.json (same case and budget: replaced)")
     p.add_argument("--duration", type=float, default=6.0)

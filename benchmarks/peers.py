@@ -11,7 +11,7 @@ Same chain, same RK4, same dt (``--dt-common``, default 1 ms) on every side (doc
   (C_a = C_p = C_f = C_d = 0, no back-EMF), at the common dt; the full model also at SimOptions'
   default dt (4 ms, chosen by docs/convergence.md).
 * MuJoCo C — ``mujoco.rollout`` on ``--mj-threads`` threads (2), float64, the MJCF of
-  ``mubot_jax.mujoco_peer`` with MuJoCo's ellipsoid fluid and in vacuum.  The drive is an open-loop
+  ``mubot_jax.physics.mujoco_peer`` with MuJoCo's ellipsoid fluid and in vacuum.  The drive is an open-loop
   control array: the coil torque at the start of each step, held over the step.  To bound memory
   (rollout stores every state) it times ``--mj-steps`` steps (default 1000 = 1 s at 1 ms), not the
   whole swim; steps/s are reported, and "T-s rollouts/s" = steps/s ÷ (T/dt).
@@ -130,7 +130,7 @@ def bench_mujoco(noa, fluid, args, rng):
     from mujoco import rollout
 
     import mubot_jax as mj
-    from mubot_jax import mujoco_peer as mp
+    from mubot_jax.physics import mujoco_peer as mp
 
     model = mj.make_model(noa, "H", "HM-4") if fluid == "ellipsoid" else \
         mj.make_model(noa, "H", None, ca=0.0, cp=0.0, cf=0.0, cd=0.0, back_emf_constant=0.0)
@@ -175,7 +175,7 @@ def mjx_worker(spec: dict) -> dict:
     import numpy as np
 
     import mubot_jax as mj
-    from mubot_jax import mujoco_peer as mp
+    from mubot_jax.physics import mujoco_peer as mp
 
     noa, batch, nstep, dt = spec["noa"], spec["batch"], spec["steps"], spec["dt"]
     model = mj.make_model(noa, "H", None, ca=0.0, cp=0.0, cf=0.0, cd=0.0, back_emf_constant=0.0)

@@ -1,4 +1,4 @@
-"""Calibration study (mubot_jax.calibration): its arithmetic, the R/e_max degeneracy it relies on
+"""Calibration study (mubot_jax.study.calibration): its arithmetic, the R/e_max degeneracy it relies on
 (Eq. 1), and an end-to-end run on tiny sweeps."""
 
 import json
@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax import calibration
-from mubot_jax.sweep import SweepSettings
+from mubot_jax.study import calibration
+from mubot_jax.study.sweep import SweepSettings
 
 
 def test_interpolate_crossing_piecewise_linear():
@@ -69,3 +69,41 @@ def test_end_to_end_tiny(tmp_path):
     saved = json.loads((tmp_path / "calibration.json").read_text())
     assert saved["fit"]["amplitude_max_V"] == pytest.approx(3.0)
     assert (tmp_path / "sensitivity" / "baseline" / "summary.md").is_file()
+
+
+def _write_case(folder, noa, st, hm, speed, balancing):
+    from mubot_jax.study.protocol import case_name
+
+    name = case_name(noa, st, hm)
+    rec = {"case": {"name": name, "noa": noa, "stiffness": st, "hm": hm},
+           "summary": {"speed_cm_s": speed, "speed_BL_s": None if speed is None else speed / 20,
+                       "balancing_mechanism": balancing}}
+    (folder / "cases").mkdir(parents=True, exist_ok=True)
+    (folder / "cases" / f"{name}.json").write_text(json.dumps(rec))
+
+
+def test_summarize_sweep_with_diverged_cases(tmp_path):
+    """A case whose best repeat diverged has no speed and no balancing mechanism; the summary must
+    still rank the others, and an all-diverged sweep must summarise to 'no case' rather than raise."""
+    some = tmp_path / "some"
+    _write_case(some, 2, "H", "HM-3", 5.0, "pressure")
+    _write_case(some, 2, "H", "HM-4", None, None)  # diverged
+    _write_case(some, 4, "H", "HM-3", 7.0, "drag")
+    _write_case(some, 4, "H", "HM-4", 9.0, "pressure")
+    r = calibration.summarize_sweep(some)
+    assert r["n_valid"] == 3 and r["fastest"]["case"] == "noa4_H_HM-4" and r["slowest"]["case"] == "noa2_H_HM-3"
+    assert r["balancing"]["HM-4"] in ("pressure (1/2)", "none (diverged) (1/2)")
+    assert r["speed_rises_with_noa"] == "1/2"  # the HM-4 pair has a NaN: it cannot rise
+    md = calibration.markdown(None, {"baseline": {**r, "resistance_ohm": 10.0, "amplitude_max_V": 2.68,
+                                                  "frequency_band_Hz": [0.5, 2.5], "spearman_vs_baseline": 1.0}})
+    assert "4/HM-4/H 9" in md
+    none = tmp_path / "none"
+    _write_case(none, 2, "H", "HM-3", None, None)
+    _write_case(none, 2, "H", "HM-4", None, None)
+    r = calibration.summarize_sweep(none)
+    assert r["n_valid"] == 0 and r["fastest"]["case"] is None
+    assert r["balancing"] == {"HM-3": "none (diverged) (1/1)", "HM-4": "none (diverged) (1/1)"}
+    md = calibration.markdown(None, {"all diverged": {**r, "resistance_ohm": 10.0, "amplitude_max_V": 2.68,
+                                                      "frequency_band_Hz": [0.5, 2.5],
+                                                      "spearman_vs_baseline": float("nan")}})
+    assert "| all diverged |" in md

@@ -6,6 +6,7 @@ all tests in this process.
 
 from __future__ import annotations
 
+import json
 import os
 import re
 import shutil
@@ -16,8 +17,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+import mubot_jax as mj
 from mubot_jax.cli import build_parser, main
-from mubot_jax.commands import _common
+from mubot_jax.commands import flags
 
 SHORT = ["--noa", "2", "--duration", "1", "--window", "0.5"]
 
@@ -48,7 +50,7 @@ def test_simulate_writes_documented_npz(saved_swim):
     path, stdout = saved_swim
     assert path.is_file()
     with np.load(path, allow_pickle=False) as data:
-        assert set(_common.NPZ_KEYS) <= set(data.files)
+        assert set(flags.NPZ_KEYS) <= set(data.files)
         t, q, qd, com, points = (data[k] for k in ("t", "q", "qd", "com", "points"))
         n = t.shape[0]
         assert n == 1 / (4e-3 * 10) + 1  # 1 s of samples every 10 steps of 4 ms, plus t = 0
@@ -86,13 +88,13 @@ def test_simulate_without_out_prints_speed_only(capsys, tmp_path, monkeypatch):
 def test_gait_flags_are_parsed():
     args = build_parser().parse_args(["simulate", "--noa", "4", "--phase-lag", "0.25", "--amplitude", "1,2,3,4",
                                       "--hm", "3", "--stiffness", "0.05"])
-    model, gait, options, labels = _common.build(args)
+    model, gait, options, labels = flags.build(args)
     np.testing.assert_allclose(gait.phase, [0.0, 0.75, 0.5, 0.25])
     np.testing.assert_allclose(gait.amplitude, [1, 2, 3, 4])
     np.testing.assert_allclose(model.normalized_stiffness_nmm, 0.05)
     assert labels["hm"] == "HM-3" and options.duration == 6.0
     args = build_parser().parse_args(["simulate", "--noa", "2", "--ca", "0.5", "--cp", "0.7"])
-    model, *_ = _common.build(args)
+    model, *_ = flags.build(args)
     assert (float(model.ca), float(model.cp)) == (0.5, 0.7)
 
 
@@ -182,7 +184,7 @@ def test_animate_from_npz(capsys, tmp_path, saved_swim):
 
 def test_animate_python_api(tmp_path):
     import mubot_jax as mj
-    from mubot_jax.animation import animate
+    from mubot_jax.study.animation import animate
 
     model = mj.make_model(noa=2)
     gait = mj.travelling_wave_gait(2)
@@ -191,3 +193,28 @@ def test_animate_python_api(tmp_path):
     assert Path(path).is_file() and _gif_frames(path)[0] == 26
     with pytest.raises(ValueError, match="gif or .mp4"):
         animate(model, gait, traj, str(tmp_path / "api.png"), progress=False)
+
+
+def test_cli_optimize_usage_errors(tmp_path):
+    assert main(["optimize", "--noa", "0"]) == 2
+    assert main(["optimize", "--optimizer", "nope"]) == 2
+    assert main(["optimize", "--out", str(tmp_path / "x.txt")]) == 2
+    assert main(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
+
+
+def test_cli_optimize_ephe_writes_json(tmp_path, capsys):
+    """The optimize command runs EPHE on a custom model (R, C_a/C_p, cap, band given) and writes the
+    best gait in the package's one gait schema, which ``mj.gait_from_dict`` reads back."""
+    out = tmp_path / "best.json"
+    rc = main(["optimize", "--method", "ephe", "--noa", "1", "--steps", "2", "--rollouts", "4",
+               "--duration", "0.2", "--window", "0.1", "--resistance", "8", "--ca", "0.9", "--cp", "0.4",
+               "--amplitude-max", "2", "--frequency-band", "1,2", "--out", str(out)])
+    assert rc == 0
+    text = capsys.readouterr().out
+    assert text.count("update ") == 2
+    doc = json.loads(out.read_text())
+    assert doc["method"] == "ephe" and len(doc["gait"]["amplitude_V"]) == 1 and len(doc["best_curve_m_s"]) == 2
+    assert doc["resistance"] == 8.0 and doc["ca"] == 0.9 and doc["cp"] == 0.4 and doc["hm"] == ""
+    assert doc["amplitude_max"] == 2.0 and doc["frequency_band"] == [1.0, 2.0]
+    gait = mj.gait_from_dict(doc["gait"])
+    assert 0 < float(gait.amplitude[0]) < 2.0 and 1.0 < float(gait.frequency) < 2.0

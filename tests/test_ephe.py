@@ -5,7 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from mubot_jax import ephe
+from mubot_jax.optimise import ephe
 
 CFG = ephe.EPHEConfig(noa=2, rollouts=8, elite=4)
 

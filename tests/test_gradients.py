@@ -1,9 +1,9 @@
-"""Differentiable gaits (mubot_jax.gradients): gradients and the sensitivities ∂U/∂Ca, ∂U/∂Cp,
+"""Differentiable gaits (mubot_jax.physics.gradients): gradients and the sensitivities ∂U/∂Ca, ∂U/∂Cp,
 ∂U/∂K̂b, ∂U/∂R vs central finite differences through a full (short) rollout in float64, the three
 reverse-mode strategies agree, no NaN at the bounds, the optimiser improves.
 
 Gradient compilations are expensive (tens of seconds each on a 2-core CPU), so every gradient test
-at NoA 2 shares one compiled kernel (the default ``checkpoint="adjoint"``): NoA 2, a 0.5 s swim
+at NoA 2 shares one compiled kernel (the default ``reverse=BatchedAdjoint()``): NoA 2, a 0.5 s swim
 (reward on the last 0.2 s), batches of B = 2.  Only the comparison of the three strategies
 compiles three more, at NoA 1.
 """
@@ -19,7 +19,9 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax import ephe, gradients
+from mubot_jax.optimise import ephe, gradient_ascent
+from mubot_jax.physics import adjoint, gradients
+from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse
 
 OPTS = mj.SimOptions(dt=4e-3, duration=0.5, window=0.2)
 NOA = 2
@@ -57,9 +59,9 @@ def _fwd(model, gait):
 
 def test_chunking_covers_every_step():
     for n in (1, 2, 7, 125, 1500, 1501):
-        m, c = gradients.chunking(n)
+        m, c = adjoint.chunking(n)
         assert m * c >= n and m * c - n < m and c <= int(np.ceil(np.sqrt(n))) + 1
-    assert gradients.chunking(125, chunk=10) == (13, 10)
+    assert adjoint.chunking(125, chunk=10) == (13, 10)
 
 
 def test_scan_reward_equals_rollout_reward(model, gaits, grads):
@@ -145,13 +147,13 @@ def test_reverse_mode_strategies_agree():
     the kernels compile fastest; ``sensitivities`` (B = 1) reuses the adjoint kernel."""
     model1 = _f64(mj.make_model(noa=1, stiffness="H", hm="HM-3"))
     gaits1 = _f64(mj.Gait(amplitude=np.array([[3.5]]), phase=np.array([[0.0]]), frequency=np.array([1.9])))
-    v0, gm0, gg0 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, checkpoint="none")
-    for mode in ("adjoint", "chunks"):
-        v1, gm1, gg1 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, checkpoint=mode, chunk=8)
+    v0, gm0, gg0 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, reverse=PlainReverse())
+    for mode in (BatchedAdjoint(block=8), CheckpointedReverse(chunk=8)):
+        v1, gm1, gg1 = gradients.batch_reward_and_grad(model1, gaits1, OPTS, reverse=mode)
         np.testing.assert_allclose(np.asarray(v1), np.asarray(v0), rtol=1e-12, atol=1e-15)
         for a, b in zip(jax.tree_util.tree_leaves((gm1, gg1)), jax.tree_util.tree_leaves((gm0, gg0))):
-            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14, err_msg=mode)
-    sens = gradients.sensitivities(model1, _gait(gaits1, 0), OPTS, chunk=8)
+            np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-9, atol=1e-14, err_msg=str(mode))
+    sens = gradients.sensitivities(model1, _gait(gaits1, 0), OPTS, reverse=BatchedAdjoint(block=8))
     np.testing.assert_allclose(sens["dU_dCa"], float(gm0.ca[0]), rtol=1e-9)
     np.testing.assert_allclose(sens["dU_dR"], float(gm0.resistance[0]), rtol=1e-9)
     np.testing.assert_allclose(sens["reward"], float(v0[0]), rtol=1e-12)
@@ -161,7 +163,7 @@ def test_no_nan_gradients_at_the_bounds(model):
     cfg = ephe.EPHEConfig(noa=NOA)
     # z layout [z_e1, z_Ψ2, z_e2, z_f]: amplitudes/frequency logits far beyond the bounds.
     z = jnp.array([[60.0, 0.999999, -60.0, 60.0], [-1e3, -3.5, 1e3, -1e3]], dtype=jnp.float64)
-    v, g = gradients.batch_value_and_grad_z(model, z, OPTS, cfg)
+    v, g = gradient_ascent.batch_value_and_grad_z(model, z, OPTS, cfg)
     assert np.all(np.isfinite(np.asarray(v)))
     assert np.all(np.isfinite(np.asarray(g)))
 
@@ -170,7 +172,7 @@ def test_optimizer_improves_short_horizon(model):
     cfg = ephe.EPHEConfig(noa=NOA)
     z0 = np.array([[0.0, 0.5, 0.0, 0.0], [-0.5, 0.2, 0.5, 0.5]])
     lines = []
-    res = gradients.optimize_gait(model, OPTS, restarts=2, steps=6, optimizer="adam", learning_rate=0.2,
+    res = gradient_ascent.optimize_gait(model, OPTS, restarts=2, steps=6, optimizer="adam", learning_rate=0.2,
                                   config=cfg, z0=z0, callback=lambda s, v, b: lines.append((s, b)))
     assert res.curves.shape == (7, 2) and len(lines) == 7
     assert res.best_curve[-1] > res.best_curve[0]
@@ -180,35 +182,13 @@ def test_optimizer_improves_short_horizon(model):
     assert np.all((res.best_gait.amplitude > 0) & (res.best_gait.amplitude < cfg.amplitude_max))
     assert cfg.frequency_min < float(res.best_gait.frequency) < cfg.frequency_max
     np.testing.assert_allclose(_fwd(model, res.best_gait), res.best_reward, rtol=1e-9)
-    json.dumps(gradients.gait_dict(res.best_gait))
+    json.dumps(mj.gait_to_dict(res.best_gait))
 
 
 def test_make_optimizer_rejects_unknown():
     with pytest.raises(ValueError):
-        gradients.make_optimizer("nope")
+        gradient_ascent.make_optimizer("nope")
     with pytest.raises(ValueError):
-        gradients.make_optimizer("adam", learning_rate=-1.0)
-    for name in gradients.OPTIMIZERS:
-        gradients.make_optimizer(name, 0.1, clip=1.0)
-
-
-def test_cli_optimize_usage_errors(tmp_path):
-    from mubot_jax import cli
-
-    assert cli.main(["optimize", "--noa", "0"]) == 2
-    assert cli.main(["optimize", "--optimizer", "nope"]) == 2
-    assert cli.main(["optimize", "--out", str(tmp_path / "x.txt")]) == 2
-    assert cli.main(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
-
-
-def test_cli_optimize_ephe_writes_json(tmp_path, capsys):
-    from mubot_jax import cli
-
-    out = tmp_path / "best.json"
-    rc = cli.main(["optimize", "--method", "ephe", "--noa", "1", "--steps", "2", "--rollouts", "4",
-                   "--duration", "0.2", "--window", "0.1", "--out", str(out)])
-    assert rc == 0
-    text = capsys.readouterr().out
-    assert text.count("update ") == 2
-    doc = json.loads(out.read_text())
-    assert doc["method"] == "ephe" and len(doc["gait"]["amplitude"]) == 1 and len(doc["best_curve_m_s"]) == 2
+        gradient_ascent.make_optimizer("adam", learning_rate=-1.0)
+    for name in gradient_ascent.OPTIMIZERS:
+        gradient_ascent.make_optimizer(name, 0.1, clip=1.0)

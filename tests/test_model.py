@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax.model import joint_stiffnesses, link_constants
+from mubot_jax.physics.model import ellipse_perimeter, joint_stiffnesses, link_constants
 
 
 def test_table_one_presets_and_eq13():
@@ -44,7 +44,7 @@ def test_geometry_and_added_mass():
     a, b = 13.7e-3 / 2, 7e-3 / 2
     t = np.linspace(0, 2 * np.pi, 200001)
     exact = np.sum(np.hypot(a * np.sin(t), b * np.cos(t))[:-1] * np.diff(t))
-    assert float(mj.model.ellipse_perimeter(a, b)) == pytest.approx(exact, rel=1e-9)
+    assert float(ellipse_perimeter(a, b)) == pytest.approx(exact, rel=1e-9)
 
 
 @pytest.mark.parametrize(

@@ -1,6 +1,6 @@
 """Cross-check against MuJoCo (optional dependency): the same chain in vacuum, float64.
 
-``mubot_jax.mujoco_peer`` builds an MJCF of the chain (docs/peers.md).  In vacuum (C_a = C_p = C_f
+``mubot_jax.physics.mujoco_peer`` builds an MJCF of the chain (docs/peers.md).  In vacuum (C_a = C_p = C_f
 = C_d = 0, no back-EMF) both simulators integrate the same ODE with the same classical RK4, so the
 trajectories must agree to round-off; we ask 1e-6 (rad, m) over 2 s at dt = 1 ms, free and driven.
 The drive is evaluated inside every RK4 stage on both sides (``mjcb_control``); holding it over the
@@ -21,9 +21,9 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax import mujoco_peer as mp
-from mubot_jax.model import joint_stiffnesses, link_constants
-from mubot_jax.rollout import State, link_frames
+from mubot_jax.physics import mujoco_peer as mp
+from mubot_jax.physics.model import joint_stiffnesses, link_constants
+from mubot_jax.physics.rollout import State, link_frames
 
 # Same options object as tests/test_physics.py's FAST, so the float64 rollout compiles once.
 FAST = mj.SimOptions(dt=1e-3, duration=2.0, window=1.0, save_every=1)
@@ -69,7 +69,7 @@ def test_import_does_not_need_mujoco():
     """The package (and this module) import without mujoco; using it then names the extra."""
     code = (
         "import sys; sys.modules['mujoco'] = None\n"  # makes `import mujoco` raise ImportError
-        "import mubot_jax, mubot_jax.mujoco_peer as mp\n"
+        "import mubot_jax, mubot_jax.physics.mujoco_peer as mp\n"
         "try:\n"
         "    mp.build_mujoco(mubot_jax.make_model(1))\n"
         "except ImportError as e:\n"

@@ -1,4 +1,4 @@
-"""The notebooks in notebooks/ run top to bottom (issue #5).
+"""The notebooks in notebooks/ run top to bottom.
 
 Each notebook is executed with nbclient in a fresh ``python3`` kernel of this interpreter, at
 ``MUBOT_NOTEBOOK_SIZE=small`` (short swims, tiny grids and batches), in a temporary working
@@ -44,7 +44,7 @@ def test_every_notebook_is_tested():
 @pytest.mark.parametrize("name", NAMES)
 def test_notebook_runs_small(name, tmp_path, monkeypatch):
     nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    for cell in nb.cells:  # committed without outputs (issue #5: no bulky outputs in git)
+    for cell in nb.cells:  # committed without outputs (no bulky outputs in git)
         if cell.cell_type == "code":
             assert not cell.outputs and cell.execution_count is None, f"{name}: commit it with outputs cleared"
     monkeypatch.setenv("MUBOT_NOTEBOOK_SIZE", "small")

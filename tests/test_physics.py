@@ -16,9 +16,9 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax import dynamics, hydro
-from mubot_jax.model import joint_stiffnesses, link_constants
-from mubot_jax.rollout import link_frames
+from mubot_jax.physics import dynamics, hydro
+from mubot_jax.physics.model import joint_stiffnesses, link_constants
+from mubot_jax.physics.rollout import link_frames
 
 NOA = 2
 # One options object per purpose so each (model statics, options) pair compiles once.
@@ -192,13 +192,13 @@ def test_energy_budget_closes():
     assert err < 1e-4
     # the added-mass power is exactly what the fluid KE takes, P_add = −dT_f/dt, pointwise
     # (dT_f/dt by jvp along the equations of motion at states of the swim)
-    from mubot_jax.diagnostics import _sample
+    from mubot_jax.physics.diagnostics import diagnose_state
 
     params = dynamics.step_params(model, drive())
     for i in (50, 700, 1900):
         q, qd, ti = traj.q[i], traj.qd[i], traj.t[i]
         qdd = jnp.stack(dynamics.accelerations(params, ti, tuple(q), tuple(qd)))
-        _, dtf = jax.jvp(lambda a, b: _sample(model, drive(), params, ti, a, b).kinetic_fluid, (q, qd), (qd, qdd))
+        _, dtf = jax.jvp(lambda a, b: diagnose_state(model, drive(), params, ti, a, b).kinetic_fluid, (q, qd), (qd, qdd))
         np.testing.assert_allclose(d.fluid_power["added_mass"][i], -dtf, rtol=1e-10)
     np.testing.assert_allclose(d.electrical_power, d.joule_power + d.actuator_power, rtol=1e-10, atol=1e-15)
 
@@ -267,9 +267,11 @@ def test_rk4_convergence_order():
 
 
 def test_drag_quadrature_order():
-    """Gauss–Legendre drag vs the exact integral (the default): the quadrature converges only
-    algebraically (|w|w is C¹ at the zero crossing), which is why the exact form is the default;
-    a 64-point rule checks the exact form independently."""
+    """Gauss–Legendre drag (4 points, the default ``n_quad``) vs the exact integral (``n_quad = 0``):
+    the quadrature converges only algebraically (|w|w is C¹ at the zero crossing), so the exact form
+    is the reference; 4 points are the default because their effect on optimised rewards is below
+    5e-4 (docs/convergence.md) at 1.8x less cost.  A 64-point rule checks the exact form
+    independently."""
     rng = np.random.default_rng(0)
     L = 0.0274
     omega = rng.uniform(-20, 20, 200)

@@ -21,12 +21,12 @@ CODE = r"""
 import json
 import jax, numpy as np
 import mubot_jax as mj
-import mubot_jax.rollout as ro
+import mubot_jax.physics.rollout as ro
 
 assert jax.config.jax_enable_x64
 assert len(jax.local_devices()) == 2, jax.local_devices()
 seen = []
-core = ro._batch_rewards
+core = ro.batched_reward_kernel
 
 def spy(model, gaits, options):
     f = gaits.frequency
@@ -35,7 +35,7 @@ def spy(model, gaits, options):
     seen.append([list(np.shape(f)), n_dev, list(ca)])
     return core(model, gaits, options)
 
-ro._batch_rewards = spy
+ro.batched_reward_kernel = spy
 opts = mj.SimOptions(dt=4e-3, duration=0.4, window=0.2)
 rng = np.random.default_rng(0)
 B = 5

@@ -11,7 +11,7 @@ from __future__ import annotations
 import os
 import sys
 
-from . import _common
+from . import UsageError, flags
 
 
 def register(subparsers) -> None:
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
         description="Render a top view of one swim (chain, fin, centre-of-mass trail, camera following "
                     "the robot).  .gif needs only Pillow; .mp4 needs ffmpeg on PATH.",
     )
-    _common.add_model_gait_args(p)
+    flags.add_model_gait_args(p)
     p.add_argument("--out", required=True, metavar="FILE", help="output file, .gif or .mp4")
     p.add_argument("--fps", type=float, default=None,
                    help="frames per second (default: real time, one frame per stored sample)")
@@ -33,17 +33,17 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..animation import _writer, render
+    from ..study.animation import movie_writer, render
 
-    _common.check_out_path(args.out, (".gif", ".mp4"))
+    flags.check_out_path(args.out, (".gif", ".mp4"))
     if args.fps is not None and not args.fps > 0:
-        raise _common._usage(f"--fps must be > 0, got {args.fps!r}")
+        raise UsageError(f"--fps must be > 0, got {args.fps!r}")
     if args.dpi < 10:
-        raise _common._usage(f"--dpi must be >= 10, got {args.dpi!r}")
-    _writer(args.out, args.fps or 25.0)  # .mp4 without ffmpeg: fail before simulating
+        raise UsageError(f"--dpi must be >= 10, got {args.dpi!r}")
+    movie_writer(args.out, args.fps or 25.0)  # .mp4 without ffmpeg: fail before simulating
 
     if args.from_npz is not None:
-        data = _common.load_npz(args.from_npz)
+        data = flags.load_npz(args.from_npz)
         t, points, com = data["t"], data["points"], data["com"]
         frequency = float(data["frequency"])
         body_length = float(data["body_length_m"])
@@ -53,20 +53,21 @@ def run(args) -> int:
     else:
         import numpy as np
 
-        import mubot_jax as mj
+        from ..physics import rollout
+        from ..physics.diagnostics import link_geometry
 
-        model, gait, options, labels = _common.build(args)
-        for line in _common.describe(model, gait, options, labels):
+        model, gait, options, labels = flags.build(args)
+        for line in flags.describe(model, gait, options, labels):
             print(line)
         sys.stdout.flush()
-        traj = mj.simulate(model, gait, options=options)
+        traj = rollout.simulate(model, gait, options=options)
         t, com = np.asarray(traj.t), np.asarray(traj.com)
-        points = np.asarray(mj.link_geometry(model, traj))
-        speed = float(mj.reward(model, gait, options=options))
+        points = np.asarray(link_geometry(model, traj))
+        speed = float(rollout.reward(model, gait, options=options))
         frequency = float(gait.frequency)
         body_length = float(model.body_length)
         title = f"μBot NoA {model.noa}, f = {frequency:.3g} Hz"
-        print(_common.speed_line(speed, body_length))
+        print(flags.speed_line(speed, body_length))
     sys.stdout.flush()
     render(t, points, com, args.out, fps=args.fps, frequency=frequency, body_length=body_length,
            title=title, speed=speed, progress=not args.no_progress, dpi=args.dpi)

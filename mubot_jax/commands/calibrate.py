@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import argparse
 
-from ..cli import UsageError
+from . import UsageError
 
 
 def register(subparsers):
@@ -20,15 +20,16 @@ def register(subparsers):
     p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
     p.add_argument("--skip-fit", action="store_true", help="sensitivity only, around the current defaults")
     p.add_argument("--skip-sensitivity", action="store_true", help="fit only")
-    p.add_argument("--grid", default=None, help="voltage caps for the fit, V, comma-separated (default 2,2.5,3,3.5,4,5)")
+    p.add_argument("--grid", default=None, help="voltage caps for the fit, V, comma-separated (default: "
+                   "mubot_jax.study.calibration.FIT_GRID_V, 2,2.5,3,3.5,4,5)")
     p.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)  # smoke test: tiny sweeps, NoA 2 fit
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..calibration import FIT_CASE, FIT_GRID_V, FIT_TARGET_CM_S, run_calibration
-    from ..sweep import SweepSettings
+    from ..study.calibration import FIT_CASE, FIT_GRID_V, FIT_TARGET_CM_S, run_calibration
+    from ..study.sweep import SweepSettings
 
     if args.skip_fit and args.skip_sensitivity:
         raise UsageError("--skip-fit and --skip-sensitivity together leave nothing to do")

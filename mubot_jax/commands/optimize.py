@@ -18,10 +18,12 @@ import math
 import os
 import sys
 
-from ..cli import UsageError
+from . import UsageError, flags
 
 
 def register(subparsers) -> None:
+    from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
+
     p = subparsers.add_parser(
         "optimize",
         help="optimise a gait (EPHE or gradient ascent) and write the best one as JSON",
@@ -30,118 +32,97 @@ def register(subparsers) -> None:
                     "simulator. Prints one line per update/step and writes the best gait to --out.",
     )
     p.add_argument("--method", choices=("ephe", "grad"), default="grad", help="optimiser (default grad)")
-    p.add_argument("--noa", type=int, default=4, help="number of actuators NoA >= 1 (default 4)")
-    p.add_argument("--stiffness", default="H", help="H, M, L or K̂b in N·mm/rad (default H)")
-    p.add_argument("--hm", default="HM-3", help="hydrodynamic model 1-4 or HM-1..HM-4 (default HM-3)")
+    flags.add_model_args(p)
+    flags.add_integration_args(p, save_every=False)
+    b = p.add_argument_group("gait bounds (both methods)")
+    flags.add_bounds_args(b)
     p.add_argument("--steps", type=int, default=None,
-                   help="EPHE updates (default 40) or gradient steps (default 100)")
+                   help=f"EPHE updates (default {ps.DEFAULT_UPDATES}) or gradient steps (default {ga.DEFAULT_STEPS})")
     p.add_argument("--restarts", type=int, default=None,
-                   help="independent searches / gradient restarts (default 1 for ephe, 4 for grad)")
+                   help=f"independent searches / gradient restarts (default {ps.DEFAULT_RESTARTS} for ephe, "
+                        f"{ga.DEFAULT_RESTARTS} for grad)")
     p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
-    p.add_argument("--duration", type=float, default=6.0, help="swim length, s (default 6)")
-    p.add_argument("--window", type=float, default=2.0, help="reward window at the end, s (default 2)")
-    p.add_argument("--dt", type=float, default=4e-3, help="time step, s (default 0.004)")
     g = p.add_argument_group("gradient ascent (--method grad)")
-    g.add_argument("--optimizer", default="adam", help="optax optimiser: adam (default), sgd, lion, adamw, rmsprop, adabelief")
-    g.add_argument("--lr", type=float, default=0.05, help="learning rate in the unbounded space (default 0.05)")
+    g.add_argument("--optimizer", default="adam", help=f"optax optimiser: {', '.join(ga.OPTIMIZERS)} (default adam)")
+    g.add_argument("--lr", type=float, default=ga.DEFAULT_LEARNING_RATE,
+                   help=f"learning rate in the unbounded space (default {ga.DEFAULT_LEARNING_RATE:g})")
     g.add_argument("--clip", type=float, default=None, help="clip the raw gradient's global norm (default off)")
     g.add_argument("--checkpoint", choices=("adjoint", "chunks", "none"), default="adjoint",
                    help="how reverse mode runs: adjoint (batched discrete adjoint, stores the states; default), "
                         "chunks (√N checkpointing) or none (stores every step)")
     e = p.add_argument_group("EPHE (--method ephe)")
-    e.add_argument("--rollouts", type=int, default=50, help="rollouts per update M (default 50)")
+    e.add_argument("--rollouts", type=int, default=ephe.DEFAULT_ROLLOUTS,
+                   help=f"rollouts per update M (default {ephe.DEFAULT_ROLLOUTS})")
     e.add_argument("--elite", type=int, default=None, help="best rollouts used K (default M/2)")
     p.add_argument("--out", default=None, metavar="BEST.json", help="write the best gait and the curve here")
     p.set_defaults(func=run)
 
 
-def _check(args):
-    if args.noa is None or args.noa < 1:
-        raise UsageError(f"--noa must be an integer >= 1, got {args.noa!r}")
-    if args.steps is not None and args.steps < (1 if args.method == "ephe" else 0):
-        raise UsageError(f"--steps must be >= {1 if args.method == 'ephe' else 0}, got {args.steps}")
-    if args.restarts is not None and args.restarts < 1:
-        raise UsageError(f"--restarts must be >= 1, got {args.restarts}")
-    for name in ("duration", "window", "dt", "lr"):
-        v = getattr(args, name)
-        if not (math.isfinite(v) and v > 0):
-            raise UsageError(f"--{name} must be a finite number > 0, got {v!r}")
-    if args.clip is not None and not (math.isfinite(args.clip) and args.clip > 0):
-        raise UsageError(f"--clip must be a finite number > 0, got {args.clip!r}")
+def run(args) -> int:
     if args.out is not None:
         if os.path.splitext(args.out)[1].lower() != ".json":
             raise UsageError(f"--out must end in .json, got {args.out!r}")
         parent = os.path.dirname(os.path.abspath(args.out))
         if not os.path.isdir(parent):
             raise UsageError(f"--out: folder {parent!r} does not exist")
-    from ..gradients import OPTIMIZERS
-
-    if args.optimizer.lower() not in OPTIMIZERS:
-        raise UsageError(f"--optimizer must be one of {', '.join(OPTIMIZERS)}, got {args.optimizer!r}")
-
-
-def run(args) -> int:
-    _check(args)
-    from . import _common
-
-    stiffness = _common.parse_stiffness(args.stiffness)
-    key = str(args.hm).strip().upper()
-    hm = key if key.startswith("HM-") else "HM-" + key
 
     import jax
-    import mubot_jax as mj
-    from .. import ephe, gradients
 
-    if hm not in mj.HYDRO_PRESETS:
-        raise UsageError(f"--hm must be one of 1-4 or {', '.join(mj.HYDRO_PRESETS)}, got {args.hm!r}")
-    model = mj.make_model(noa=args.noa, stiffness=stiffness, hm=hm)
-    options = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
+    from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from ..physics.adjoint import reverse_mode
+    from ..physics.gait import gait_to_dict
+
+    model, labels = flags.build_model(args)
+    options = flags.build_options(args)
     key = jax.random.PRNGKey(args.seed)
     bl = float(model.body_length)
-    print(f"optimize: method {args.method}, NoA {args.noa}, stiffness {args.stiffness}, {hm}, "
+    hm = labels["hm"] or "custom"
+    print(f"optimize: method {args.method}, NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, "
           f"{args.duration:g} s swims (reward on the last {args.window:g} s), seed {args.seed}")
     sys.stdout.flush()
 
+    bounds = flags.bounds_from_args(args)
     if args.method == "ephe":
-        steps = 40 if args.steps is None else args.steps
-        restarts = 1 if args.restarts is None else args.restarts
+        steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
+        restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
         elite = args.elite if args.elite is not None else max(1, args.rollouts // 2)
-        config = ephe.EPHEConfig(noa=args.noa, rollouts=args.rollouts, elite=elite)
+        config = ephe.EPHEConfig(noa=model.noa, rollouts=args.rollouts, elite=elite, **bounds)
 
         def cb(u, mx, best):
             print(f"update {u + 1:4d}  sims {(u + 1) * restarts * config.rollouts:6d}  "
                   f"max {100 * float(mx.max()):8.3f} cm/s  best {100 * best:8.3f} cm/s", flush=True)
 
-        res = gradients.optimize_gait_ephe(model, options, key, restarts=restarts, updates=steps,
-                                           config=config, callback=cb)
-        curve = res.best_curve
+        res = ps.optimize_gait_ephe(model, options, key, restarts=restarts, updates=steps, config=config, callback=cb)
         extra = {"rollouts": config.rollouts, "elite": config.elite, "updates": steps}
     else:
-        steps = 100 if args.steps is None else args.steps
-        restarts = 4 if args.restarts is None else args.restarts
+        steps = ga.DEFAULT_STEPS if args.steps is None else args.steps
+        restarts = ga.DEFAULT_RESTARTS if args.restarts is None else args.restarts
+        config = ephe.EPHEConfig(noa=model.noa, **bounds)
 
         def cb(s, v, best):
             vals = " ".join(f"{100 * float(x):7.3f}" for x in v)
             print(f"step {s:4d}  rewards [{vals}] cm/s  best {100 * best:8.3f} cm/s", flush=True)
 
-        res = gradients.optimize_gait(model, options, key, restarts=restarts, steps=steps,
-                                      optimizer=args.optimizer, learning_rate=args.lr, clip=args.clip,
-                                      checkpoint=args.checkpoint, callback=cb)
-        curve = res.best_curve
+        res = ga.optimize_gait(model, options, key, restarts=restarts, steps=steps, optimizer=args.optimizer,
+                            learning_rate=args.lr, clip=args.clip, config=config,
+                            reverse=reverse_mode(args.checkpoint), callback=cb)
         extra = {"optimizer": args.optimizer.lower(), "learning_rate": args.lr, "clip": args.clip,
                  "steps": steps, "n_nan_gradients": res.n_nan, "checkpoint": args.checkpoint}
 
     best = res.best_reward
     print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s")
-    gd = gradients.gait_dict(res.best_gait)
-    print(f"best gait: f {gd['frequency']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude'])}] V, "
-          f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase'])}] cycles")
+    gd = gait_to_dict(res.best_gait)
+    print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
+          f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase_cycles'])}] cycles")
     if args.out is not None:
         doc = {
-            "method": args.method, "noa": args.noa, "stiffness": str(args.stiffness), "hm": hm,
+            "method": args.method, "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
+            "ca": float(model.ca), "cp": float(model.cp), "ar": float(model.aspect_ratio), "cf": float(model.cf),
+            "cd": float(model.cd), "resistance": float(model.resistance),
+            "amplitude_max": config.amplitude_max, "frequency_band": [config.frequency_min, config.frequency_max],
             "seed": args.seed, "restarts": restarts, "duration": args.duration, "window": args.window,
             "dt": args.dt, "best_reward_m_s": best, "best_reward_bl_s": best / bl, "gait": gd,
-            "best_curve_m_s": [float(x) for x in curve], **extra,
+            "best_curve_m_s": [float(x) for x in res.best_curve], **extra,
         }
         with open(args.out, "w") as f:
             json.dump(doc, f, indent=2)

@@ -11,7 +11,7 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    from ..report import write_report
+    from ..study.report import write_report
 
     res = write_report(args.dir)
     print(f"{res['cases']} cases: {res['summary']} and {len(res['figures'])} figures in {args.dir}/figures")

@@ -11,7 +11,7 @@ from __future__ import annotations
 import math
 import sys
 
-from . import _common
+from . import flags
 
 
 def register(subparsers) -> None:
@@ -21,7 +21,7 @@ def register(subparsers) -> None:
         description="Simulate one swim of the μBot and print the paper's reward (forward speed of the "
                     "centre of mass over the last --window seconds) in cm/s and BL/s.",
     )
-    _common.add_model_gait_args(p)
+    flags.add_model_gait_args(p)
     p.add_argument("--out", default=None, metavar="FILE.npz",
                    help="write t, q, qd, com, points and the model/gait metadata to this .npz file")
     p.set_defaults(func=run)
@@ -29,21 +29,22 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     if args.out is not None:
-        _common.check_out_path(args.out, (".npz",))
-    model, gait, options, labels = _common.build(args)
-    for line in _common.describe(model, gait, options, labels):
+        flags.check_out_path(args.out, (".npz",))
+    model, gait, options, labels = flags.build(args)
+    for line in flags.describe(model, gait, options, labels):
         print(line)
     sys.stdout.flush()
 
-    import mubot_jax as mj
+    from ..physics import rollout
+    from ..physics.diagnostics import link_geometry
 
-    speed = float(mj.reward(model, gait, options=options))
+    speed = float(rollout.reward(model, gait, options=options))
     body_length = float(model.body_length)
-    print(_common.speed_line(speed, body_length))
+    print(flags.speed_line(speed, body_length))
     if args.out is not None:
-        traj = mj.simulate(model, gait, options=options)
-        points = mj.link_geometry(model, traj)
-        _common.save_npz(args.out, model, gait, options, labels, traj, points, speed)
+        traj = rollout.simulate(model, gait, options=options)
+        points = link_geometry(model, traj)
+        flags.save_npz(args.out, model, gait, options, labels, traj, points, speed)
         print(f"wrote {args.out}")
     if not math.isfinite(speed):
         print("mubot-jax simulate: error: the simulation diverged (speed is not finite); "

@@ -1,7 +1,7 @@
 """Top-view animation of a swim (GIF through Pillow, MP4 through ffmpeg).
 
     import mubot_jax as mj
-    from mubot_jax.animation import animate
+    from mubot_jax.study.animation import animate
     traj = mj.simulate(model, gait, options=opts)
     animate(model, gait, traj, "swim.gif")
 
@@ -21,7 +21,8 @@ FIN_COLOUR = "#f28e2b"
 TRAIL_COLOUR = "#59a14f"
 
 
-def _writer(path: str, fps: float):
+def movie_writer(path: str, fps: float):
+    """The matplotlib movie writer for ``path``'s suffix (.gif: Pillow, .mp4: ffmpeg); ValueError otherwise."""
     from matplotlib import animation as manim
 
     ext = os.path.splitext(path)[1].lower()
@@ -83,7 +84,7 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
         fps = 1.0 / (t[1] - t[0]) if n > 1 and t[1] > t[0] else 25.0
     if not (np.isfinite(fps) and fps > 0):
         raise ValueError(f"fps must be > 0, got {fps!r}")
-    writer = _writer(path, fps)  # fail early (ffmpeg missing, bad suffix) before drawing
+    writer = movie_writer(path, fps)  # fail early (ffmpeg missing, bad suffix) before drawing
     if body_length is None:
         body_length = float(np.sum(np.linalg.norm(np.diff(points[0], axis=0), axis=-1)))
     period = 1.0 / frequency if frequency else 1.0
@@ -152,7 +153,7 @@ def animate(model, gait, traj, path, fps: float | None = None, progress: bool = 
     Raises:
       ValueError: bad suffix, or .mp4 without ffmpeg.
     """
-    from .diagnostics import link_geometry
+    from ..physics.diagnostics import link_geometry
 
     points = np.asarray(link_geometry(model, traj))
     if title is None:

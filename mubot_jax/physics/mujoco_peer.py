@@ -3,7 +3,7 @@
 Optional dependency: ``mujoco`` (``pip install 'mubot-jax[peers]'``).  It is imported inside the
 functions that need it, so ``import mubot_jax`` never requires it.
 
-The MJCF reproduces the chain of :mod:`mubot_jax.model` exactly: the same links, rigid masses,
+The MJCF reproduces the chain of :mod:`mubot_jax.physics.model` exactly: the same links, rigid masses,
 centres of mass and planar inertias about the centres of mass, the torsion springs of Eq. 11–12 as
 joint ``stiffness``, the back-EMF term of Eq. 1 as joint ``damping`` (k_T k_EMF / R, exact: it is
 linear in φ̇), the coil torque (k_T/R)·E_j(t) as a ``motor`` on each of the NoA actuated joints,
@@ -43,7 +43,7 @@ def require_mujoco():
         import mujoco
     except ImportError as exc:  # pragma: no cover - depends on the environment
         raise ImportError(
-            "mubot_jax.mujoco_peer needs the optional dependency 'mujoco' "
+            "mubot_jax.physics.mujoco_peer needs the optional dependency 'mujoco' "
             "(pip install 'mubot-jax[peers]' or pip install mujoco)"
         ) from exc
     return mujoco
@@ -96,7 +96,7 @@ def build_mjcf(model: Model, fluid: str = "vacuum", dt: float = 1.0e-3, integrat
     """The MJCF (XML string) of ``model``'s chain (see the module docstring for frames).
 
     Args:
-      model: one :class:`~mubot_jax.model.Model` (scalar fields).
+      model: one :class:`~mubot_jax.physics.model.Model` (scalar fields).
       fluid: ``"vacuum"`` (density 0: only the chain, springs, back-EMF damping and motors; this is
         what matches our vacuum model) or ``"ellipsoid"`` (MuJoCo's ellipsoid fluid model on every
         link with the model's fluid density, viscosity 0; segments are ellipsoids with the
@@ -185,7 +185,7 @@ def to_mujoco(q, qd):
 
 
 def from_mujoco(qpos, qvel):
-    """MuJoCo (qpos, qvel) → our :class:`~mubot_jax.rollout.State` (the identity map)."""
+    """MuJoCo (qpos, qvel) → our :class:`~mubot_jax.physics.rollout.State` (the identity map)."""
     from .rollout import State
 
     q, qd = to_mujoco(qpos, qvel)

@@ -1,5 +1,8 @@
-"""The one ``jit`` used at the API edge, with the XLA options this model needs, and
+"""Compilation: the one ``jit`` used at the API edge, with the XLA options this model needs, and
 :func:`materialize`, the hint that keeps XLA:CPU from recomputing the step.
+
+The foundation of the package: every layer (physics, optimise, study) may import it; it imports
+nothing from them.
 
 Why (measured with ``benchmarks/rollouts.py`` and the compiled HLO, docs/performance.md):
 
@@ -10,7 +13,7 @@ Why (measured with ``benchmarks/rollouts.py`` and the compiled HLO, docs/perform
 * ``jax.lax.optimization_barrier`` marks values to compute once and store; but XLA:CPU's
   ``cse_barrier_expander`` pass deletes barriers before fusion.  We disable that one pass
   (``xla_disable_hlo_passes``), so barriers placed at the natural materialisation points of the
-  articulated-body algorithm (:mod:`mubot_jax.dynamics`) and of each Runge–Kutta stage bound the
+  articulated-body algorithm (:mod:`mubot_jax.physics.dynamics`) and of each Runge–Kutta stage bound the
   fusions: 4–7x more rollouts per second and a third of the compile time at NoA 2–4.
 * The newer XLA:CPU fusion emitters are switched off as well (``xla_cpu_use_fusion_emitters``):
   with them a NoA 4 step ran 2000x slower.
@@ -43,10 +46,22 @@ def materialize(tree):
 
 
 class _BackendJit:
-    """``jax.jit`` compiled with :data:`CPU_COMPILER_OPTIONS` on the CPU, plain elsewhere."""
+    """``jax.jit`` compiled with :data:`CPU_COMPILER_OPTIONS` on the CPU, plain elsewhere.
+
+    ``traces`` counts how often the function was traced (each trace is followed by a compile), so
+    tests can check that a hot function compiles once per shape, as ``chex.assert_max_traces``
+    does for functions that are jitted by the caller.
+    """
 
     def __init__(self, fun, kwargs):
-        self._fun, self._kwargs, self._jitted = fun, kwargs, {}
+        self._kwargs, self._jitted, self.traces = kwargs, {}, 0
+
+        @functools.wraps(fun)
+        def counted(*args, **kw):
+            self.traces += 1
+            return fun(*args, **kw)
+
+        self._fun = counted
         functools.update_wrapper(self, fun)
 
     def _get(self):

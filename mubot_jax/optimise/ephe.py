@@ -1,5 +1,9 @@
 """EPHE — EM-based Policy Hyper-parameter Exploration (paper Sec. II-D, Eq. 16–17), ask/tell.
 
+A pure optimiser over parameter vectors: it knows the Eq. 15 layout of a gait vector and its
+bounds, and nothing of the simulator (it imports nothing from :mod:`mubot_jax.physics`).  The
+drivers that run it on the simulator are in :mod:`mubot_jax.optimise.policy_search`.
+
 Pure ``jax.numpy`` functions over an immutable :class:`EPHEState` pytree; jittable and vmappable
 over independent searches (cases × repeats).  The static settings live in a hashable
 :class:`EPHEConfig`.  See ``docs/ephe.md`` for the design decisions.
@@ -32,17 +36,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._jit import jit
+from ..xla import jit
 
-# ---- calibration constants (docs/ephe.md; /work/shared/notes/model-gaps.md) ---------------------
+# ---- settings (docs/ephe.md; the bounds are not in the paper: docs/parameters.md) ---------------
 DEFAULT_ROLLOUTS = 50  #: M, rollouts per update (paper Sec. III)
 DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
 #: e_max, V: voltage amplitude cap (not in the paper).  Fitted so that the paper's fastest case
 #: (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's EPHE protocol, with R = 10 Ω
 #: and f in [0.5, 2.5] Hz: ``mubot-jax calibrate`` (docs/calibration.md).
 AMPLITUDE_MAX = 2.68
-FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, model-gaps.md)
-FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, model-gaps.md)
+FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/calibration.md)
+FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
 INITIAL_SIGMA_LOGIT = 1.0  #: initial σ of amplitude / frequency logits
 INITIAL_SIGMA_PHASE = 0.25  #: initial σ of phases, cycles
 INITIAL_MEAN_LOGIT_RANGE = 1.0  #: initial logit means ~ U(−r, r) (e ∈ [1.34, 3.66] V at r = 1)
@@ -107,13 +111,10 @@ def phase_mask(noa: int) -> np.ndarray:
 
 
 def frequency_mask(noa: int) -> np.ndarray:
+    """Boolean mask of the frequency entry f in the Eq. 15 layout (the last)."""
     m = np.zeros(2 * noa, dtype=bool)
     m[-1] = True
     return m
-
-
-def amplitude_mask(noa: int) -> np.ndarray:
-    return ~(phase_mask(noa) | frequency_mask(noa))
 
 
 @jax.tree_util.register_dataclass

@@ -1,6 +1,6 @@
 """Per-link, per-mechanism forces, energies, momenta and powers of a stored swim.
 
-Recomputed from a :class:`~mubot_jax.rollout.Trajectory` (vmapped over samples) so the hot
+Recomputed from a :class:`~mubot_jax.physics.rollout.Trajectory` (vmapped over samples) so the hot
 rollout step carries no diagnostic work.  All outputs are SI; arrays have a leading time axis T.
 Wrenches are given both in link frames (τ about the link's anterior point, f_e tail-ward, f_n
 lateral) and as world force vectors.
@@ -15,7 +15,7 @@ import jax
 import jax.numpy as jnp
 
 from . import dynamics, hydro
-from ._jit import jit
+from ..xla import jit
 from .gait import Gait, voltages
 from .model import Model, joint_stiffnesses, link_constants
 from .rollout import Trajectory, link_frames
@@ -68,12 +68,13 @@ class Diagnostics:
         return self.kinetic_body + self.kinetic_fluid + self.spring_energy
 
 
-def _sample(model: Model, gait: Gait, params, t, q, qd):
+def diagnose_state(model: Model, gait: Gait, params, t, q, qd) -> Diagnostics:
+    """:class:`Diagnostics` of one swimmer at one state (t, q, q̇ as arrays of NoA+4); traceable."""
     links = params.links
     n = q.shape[-1]
     qs, qds = tuple(q[i] for i in range(n)), tuple(qd[i] for i in range(n))
-    _, det = dynamics.accelerations(params, t, qs, qds, return_details=True)
-    kin, acc = det["kin"], det["acc"]
+    _, det = dynamics.accelerations_with_details(params, t, qs, qds)
+    kin, acc = det.kin, det.acc
     (px, py, ex, ey), _ = link_frames(links, qs)
     nl = len(kin.omega)
     wrench = {m: [] for m in MECHANISMS}
@@ -85,9 +86,9 @@ def _sample(model: Model, gait: Gait, params, t, q, qd):
     ang_imp = 0.0
     for i in range(nl):
         w, u, v = kin.omega[i], kin.u[i], kin.v[i]
-        al, ae, an = acc[i]
-        am = hydro.added_mass_wrench(links.added_w[i], links.added_wy[i], links.added_mass[i], w, u, v, al, ae, an)
-        per = {"added_mass": am, "pressure": det["pressure"][i], "friction": det["friction"][i], "drag": det["drag"][i]}
+        al, _, an = acc[i]  # a_e does not enter: no longitudinal added mass (slender-body theory)
+        am = hydro.added_mass_wrench(links.added_w[i], links.added_wy[i], links.added_mass[i], w, u, v, al, an)
+        per = {"added_mass": am, "pressure": det.pressure[i], "friction": det.friction[i], "drag": det.drag[i]}
         for m in MECHANISMS:
             tau_p, fe, fn = (jnp.asarray(x, dtype=q.dtype) for x in per[m])
             wrench[m].append(jnp.stack([tau_p, fe, fn]))
@@ -109,8 +110,8 @@ def _sample(model: Model, gait: Gait, params, t, q, qd):
         ang_imp = ang_imp + hw + (px[i] * hn * ny - py[i] * hn * nx)
     stiff = joint_stiffnesses(model)
     spring_energy = sum(0.5 * k * qs[3 + j] ** 2 for j, k in enumerate(stiff))
-    act = jnp.stack([jnp.asarray(a, q.dtype) for a in det["actuator"]] + [jnp.zeros((), q.dtype)])
-    spring = jnp.stack([jnp.asarray(s, q.dtype) for s in det["spring"]])
+    act = jnp.stack([jnp.asarray(a, q.dtype) for a in det.actuator] + [jnp.zeros((), q.dtype)])
+    spring = jnp.stack([jnp.asarray(s, q.dtype) for s in det.spring])
     phid = jnp.stack(qds[3:])
     e = voltages(gait, t)
     current = (e - model.back_emf_constant * phid[: model.noa]) / model.resistance  # Eq. 1
@@ -142,7 +143,7 @@ def _sample(model: Model, gait: Gait, params, t, q, qd):
 def diagnose(model: Model, gait: Gait, trajectory: Trajectory) -> Diagnostics:
     """Diagnostics at every stored sample of ``trajectory`` (one swimmer)."""
     params = dynamics.step_params(model, gait)
-    return jax.vmap(lambda t, q, qd: _sample(model, gait, params, t, q, qd))(
+    return jax.vmap(lambda t, q, qd: diagnose_state(model, gait, params, t, q, qd))(
         trajectory.t, trajectory.q, trajectory.qd
     )
 

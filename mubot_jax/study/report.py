@@ -1,4 +1,7 @@
-"""Figures (paper Figs. 4–7) and ``summary.md`` from a sweep's results folder — no simulation."""
+"""Figures (paper Figs. 4–7) and ``summary.md`` from a sweep's results folder — no simulation.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects with their own Agg canvas
+(:func:`mubot_jax.study.io.save_figure`): the user's pyplot state and backend are never touched."""
 
 from __future__ import annotations
 
@@ -8,18 +11,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .diagnostics import MECHANISMS
+from ..physics.diagnostics import MECHANISMS
+from .io import atomic_write_bytes, save_figure
+from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER
 
-PAPER = {
-    "fastest": {"noa": 6, "hm": "HM-4", "stiffness": "H", "speed_cm_s": 13.3, "speed_BL_s": 0.60},
-    "slowest": {"noa": 2, "hm": "HM-2", "stiffness": "H", "speed_cm_s": 4.32, "speed_BL_s": 0.37},
-    "wavelength_cm": 12.0,
-    "waves_per_segment": 0.25,
-    "balancing": {"HM-1": "drag", "HM-2": "drag (primary), added mass (secondary)",
-                  "HM-3": "pressure (caudal fin; primary)", "HM-4": "pressure (caudal fin; primary)"},
-}
-ST_ORDER = ("H", "M", "L")
-HM_ORDER = ("HM-1", "HM-2", "HM-3", "HM-4")
 MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "o", "HM-4": "o"}
 
 
@@ -29,7 +24,7 @@ def load_cases(out) -> list:
     if not files:
         raise FileNotFoundError(f"no case results in {out / 'cases'} (run `mubot-jax sweep --out {out}` first)")
     cases = [json.loads(f.read_text()) for f in files]
-    key = lambda c: (c["case"]["noa"], ST_ORDER.index(c["case"]["stiffness"]), HM_ORDER.index(c["case"]["hm"]))
+    key = lambda c: (c["case"]["noa"], STIFFNESS_ORDER.index(c["case"]["stiffness"]), HM_ORDER.index(c["case"]["hm"]))
     return sorted(cases, key=key)
 
 
@@ -57,49 +52,39 @@ def _bar_by_noa(ax, cases, values, ylabel):
     ax.legend(fontsize=7)
 
 
-def _atomic_savefig(fig, path: Path):
-    import os
-    import tempfile
+def _figure(nrows, ncols, figsize):
+    from matplotlib.figure import Figure
 
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".png", dir=path.parent)
-    os.close(fd)
-    try:
-        fig.savefig(tmp, dpi=120)
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        raise
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
 def write_figures(out, cases) -> list:
-    import matplotlib
-
-    matplotlib.use("Agg", force=False)
-    import matplotlib.pyplot as plt
-
+    """Draw Figs. 4–7 and the learning curves of ``cases`` into ``out/figures``; returns the names."""
     out = Path(out)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
     written = []
     S = [c["summary"] for c in cases]
 
-    fig, axs = plt.subplots(2, 1, figsize=(9, 6), constrained_layout=True)
+    fig, axs = _figure(2, 1, (9, 6))
+    axs = axs[:, 0]
     _bar_by_noa(axs[0], cases, [_v(s["speed_cm_s"]) for s in S], "speed (cm/s)")
     _bar_by_noa(axs[1], cases, [_v(s["speed_BL_s"]) for s in S], "speed (BL/s)")
     fig.suptitle("Fig. 4: optimised forward speed (best repeat)")
-    _atomic_savefig(fig, figdir / "fig4_speed.png"); plt.close(fig); written.append("fig4_speed.png")
+    save_figure(fig, figdir / "fig4_speed.png"); written.append("fig4_speed.png")
 
-    fig, axs = plt.subplots(2, 1, figsize=(9, 6), constrained_layout=True)
+    fig, axs = _figure(2, 1, (9, 6))
+    axs = axs[:, 0]
     _bar_by_noa(axs[0], cases, [_v(s["wavelength_m"]) * 100 for s in S], "wavelength (cm)")
     axs[0].axhline(PAPER["wavelength_cm"], color="k", ls="--", lw=0.8)
     _bar_by_noa(axs[1], cases, [_v(s["waves_per_segment"]) for s in S], "waves per segment")
     axs[1].axhline(PAPER["waves_per_segment"], color="k", ls="--", lw=0.8)
     fig.suptitle("Fig. 5: wavelength of the optimised gaits (dashed: paper)")
-    _atomic_savefig(fig, figdir / "fig5_wavelength.png"); plt.close(fig); written.append("fig5_wavelength.png")
+    save_figure(fig, figdir / "fig5_wavelength.png"); written.append("fig5_wavelength.png")
 
     noas = sorted({c["case"]["noa"] for c in cases})
-    fig, axs = plt.subplots(2, len(noas), figsize=(4.5 * len(noas), 6.5), squeeze=False, constrained_layout=True)
+    fig, axs = _figure(2, len(noas), (4.5 * len(noas), 6.5))
     for j, n in enumerate(noas):
         sel = [c for c in cases if c["case"]["noa"] == n]
         xs = np.arange(len(sel))
@@ -122,11 +107,10 @@ def write_figures(out, cases) -> list:
             ax.set_xticklabels([_label(c) for c in sel], rotation=90, fontsize=7)
             ax.legend(fontsize=6)
     fig.suptitle("Fig. 6: thrust and tail torque by mechanism")
-    _atomic_savefig(fig, figdir / "fig6_thrust_torque.png"); plt.close(fig); written.append("fig6_thrust_torque.png")
+    save_figure(fig, figdir / "fig6_thrust_torque.png"); written.append("fig6_thrust_torque.png")
 
-    sts = [s for s in ST_ORDER if any(c["case"]["stiffness"] == s for c in cases)]
-    fig, axs = plt.subplots(len(sts), len(noas), figsize=(4 * len(noas), 3 * len(sts)), squeeze=False,
-                            constrained_layout=True)
+    sts = [s for s in STIFFNESS_ORDER if any(c["case"]["stiffness"] == s for c in cases)]
+    fig, axs = _figure(len(sts), len(noas), (4 * len(noas), 3 * len(sts)))
     for i, st in enumerate(sts):
         for j, n in enumerate(sorted(noas, reverse=True)):  # paper: NoA 6, 4, 2 left to right
             ax = axs[i, j]
@@ -145,9 +129,9 @@ def write_figures(out, cases) -> list:
             ax.set_ylabel("drag thrust (mN)")
             ax.legend(fontsize=6)
     fig.suptitle("Fig. 7: thrust from resistive drag along the body")
-    _atomic_savefig(fig, figdir / "fig7_drag_distribution.png"); plt.close(fig); written.append("fig7_drag_distribution.png")
+    save_figure(fig, figdir / "fig7_drag_distribution.png"); written.append("fig7_drag_distribution.png")
 
-    fig, axs = plt.subplots(1, len(noas), figsize=(4.5 * len(noas), 3.5), squeeze=False, constrained_layout=True)
+    fig, axs = _figure(1, len(noas), (4.5 * len(noas), 3.5))
     for j, n in enumerate(noas):
         for c in cases:
             if c["case"]["noa"] != n:
@@ -158,7 +142,7 @@ def write_figures(out, cases) -> list:
         axs[0, j].set_title(f"NoA {n}: max reward per update")
         axs[0, j].set_xlabel("update")
         axs[0, j].set_ylabel("cm/s")
-    _atomic_savefig(fig, figdir / "learning_curves.png"); plt.close(fig); written.append("learning_curves.png")
+    save_figure(fig, figdir / "learning_curves.png"); written.append("learning_curves.png")
     return written
 
 
@@ -233,8 +217,6 @@ def summary_markdown(out, cases) -> str:
 
 def write_report(out) -> dict:
     """Redraw figures and ``summary.md`` of results folder ``out`` from its case JSONs."""
-    from .sweep import atomic_write_bytes
-
     out = Path(out)
     if not out.is_dir():
         raise FileNotFoundError(f"results folder {out} does not exist")

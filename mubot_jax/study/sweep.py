@@ -2,12 +2,14 @@
 
 Python API::
 
-    from mubot_jax.sweep import SweepSettings, run_sweep
+    from mubot_jax.study.sweep import SweepSettings, run_sweep
+    from mubot_jax.study.report import write_report
     run_sweep(SweepSettings(), "results/sweep")            # the paper protocol
-    run_sweep(SweepSettings.quick(), "/tmp/q")             # < 1 minute smoke run
+    write_report("results/sweep")                          # Figs. 4-7 and summary.md
+    run_sweep(SweepSettings.quick(), "/tmp/q")             # a smoke run
 
-Per NoA group, each EPHE update is ONE :func:`~mubot_jax.batch_rewards` call over every rollout
-of every selected case and repeat (``stack_models``: one model per rollout).  After every update
+Per NoA group, each EPHE update is ONE :func:`~mubot_jax.optimise.policy_search.ephe_update` over
+every rollout of every selected case and repeat (``stack_models``: one model per rollout).  After every update
 the group's EPHE states and learning curves are checkpointed atomically; each update's PRNG key
 is derived from (seed, NoA, case, repeat, update index), so an interrupted run continues exactly
 where it stopped and gives bit-identical results.  Results-folder layout: docs/ephe.md.
@@ -15,15 +17,12 @@ where it stopped and gives bit-identical results.  Results-folder layout: docs/e
 
 from __future__ import annotations
 
-import csv
 import dataclasses
 import hashlib
 import io
 import json
 import math
-import os
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -31,16 +30,16 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import ephe
+from ..optimise import ephe
+from ..optimise.policy_search import ephe_update
+from ..physics.gait import Gait, gait_to_dict, vector_to_gait
+from ..physics.model import stack_models
+from ..physics.rollout import SimOptions, batch_rewards
 from .analysis import analyze
-from .gait import Gait, vector_to_gait
-from .model import COIL_RESISTANCE, HYDRO_PRESETS, make_model, stack_models
-from .rollout import SimOptions, batch_rewards
+from .io import atomic_write_bytes, atomic_write_json, write_csv
+from .protocol import (COIL_RESISTANCE, HM_ORDER, HYDRO_PRESETS, NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF,
+                       STIFFNESS_ORDER, case_model, case_name, parse_hm)
 
-STIFFNESS_ORDER = ("H", "M", "L")
-HM_ORDER = ("HM-1", "HM-2", "HM-3", "HM-4")
-NOA_ORDER = (2, 4, 6)
-PAPER_AR, PAPER_CF, PAPER_CD = 2.0, 0.06, 2.25
 FORMAT_VERSION = 1
 _INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
 _UPDATE_TAG = 0x5A3D
@@ -85,13 +84,7 @@ class SweepSettings:
         if not st or bad or len(set(st)) != len(st):
             raise ValueError(f"stiffness must be distinct values of H, M, L, got {self.stiffness!r}")
         object.__setattr__(self, "stiffness", st)
-        hm = []
-        for h in self.hm:
-            h = str(h).strip().upper()
-            h = h if h.startswith("HM-") else "HM-" + h
-            if h not in HM_ORDER:
-                raise ValueError(f"hm must be among 1, 2, 3, 4 (HM-1..HM-4), got {self.hm!r}")
-            hm.append(h)
+        hm = [parse_hm(h) for h in self.hm]
         if not hm or len(set(hm)) != len(hm):
             raise ValueError(f"hm must be distinct, got {self.hm!r}")
         object.__setattr__(self, "hm", tuple(hm))
@@ -134,58 +127,6 @@ class SweepSettings:
 
 def settings_hash(d: dict) -> str:
     return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-
-# ---- atomic files --------------------------------------------------------------------------------
-
-
-def atomic_write_bytes(path, data: bytes) -> None:
-    """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        with os.fdopen(fd, "wb") as f:
-            f.write(data)
-            f.flush()
-            os.fsync(f.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
-    try:  # make the rename durable
-        dfd = os.open(path.parent, os.O_RDONLY)
-        try:
-            os.fsync(dfd)
-        finally:
-            os.close(dfd)
-    except OSError:
-        pass
-
-
-def _clean(x):
-    """JSON-ready: NaN/inf → None, numpy → Python."""
-    if isinstance(x, dict):
-        return {k: _clean(v) for k, v in x.items()}
-    if isinstance(x, (list, tuple)):
-        return [_clean(v) for v in x]
-    if isinstance(x, np.ndarray):
-        return _clean(x.tolist())
-    if isinstance(x, (np.floating, float)):
-        x = float(x)
-        return x if math.isfinite(x) else None
-    if isinstance(x, (np.integer,)):
-        return int(x)
-    if isinstance(x, np.bool_):
-        return bool(x)
-    return x
-
-
-def atomic_write_json(path, obj) -> None:
-    atomic_write_bytes(path, (json.dumps(_clean(obj), indent=1, sort_keys=False) + "\n").encode())
 
 
 # ---- settings / checkpoints ---------------------------------------------------------------------
@@ -237,12 +178,9 @@ def _load_checkpoint(path: Path):
 # ---- one NoA group -------------------------------------------------------------------------------
 
 
-def case_name(noa: int, stiffness: str, hm: str) -> str:
-    return f"noa{noa}_{stiffness}_{hm}"
-
-
-def case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
-    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
+def settings_case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
+    """The model of one case under ``settings`` (AR, C_f, C_d and R from the settings)."""
+    return case_model(noa, stiffness, hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
                       resistance=settings.resistance)
 
 
@@ -261,7 +199,7 @@ def _search_keys(settings: SweepSettings, noa: int):
 
 
 def _group_models(settings: SweepSettings, noa: int):
-    models = [case_model(settings, noa, s, h) for s, h in settings.cases()]
+    models = [settings_case_model(settings, noa, s, h) for s, h in settings.cases()]
     stacked = stack_models(models)
     per = settings.repeats * settings.rollouts
     return models, jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
@@ -296,10 +234,7 @@ def _run_group(settings, out, noa, pbar, budget, callback):
     for u in range(done, settings.updates):
         if budget is not None and budget[0] <= 0:
             return n_roll, True
-        z, gamma = ephe.batch_ask(states, _update_keys(search_keys, u), cfg)
-        gaits = vector_to_gait(gamma.reshape(s_count * m, cfg.dim))
-        rewards = batch_rewards(models, gaits, opts).reshape(s_count, m)
-        states, info = ephe.batch_tell(states, z, rewards, cfg)
+        states, info, _, _ = ephe_update(states, _update_keys(search_keys, u), models, opts, cfg)
         curves["mean_reward"][u] = np.asarray(info["mean_reward"])
         curves["max_reward"][u] = np.asarray(info["max_reward"])
         curves["n_invalid"][u] = np.asarray(info["n_invalid"])
@@ -318,10 +253,9 @@ def _run_group(settings, out, noa, pbar, budget, callback):
 # ---- finalisation: per-case analyses, JSON, CSV --------------------------------------------------
 
 
-def _gait_dict(gamma, noa):
-    g = vector_to_gait(jnp.asarray(gamma))
-    return {"amplitude_V": np.asarray(g.amplitude).tolist(), "phase_cycles": np.asarray(g.phase).tolist(),
-            "frequency_Hz": float(np.asarray(g.frequency)), "gamma": np.asarray(gamma).tolist()}
+def _gait_record(gamma):
+    """A gait's JSON record with its Eq. 15 vector γ beside it."""
+    return {**gait_to_dict(vector_to_gait(jnp.asarray(gamma))), "gamma": np.asarray(gamma).tolist()}
 
 
 def _balancing(thrust: dict):
@@ -334,8 +268,10 @@ def _balancing(thrust: dict):
 def _finalize_group(settings, out, noa):
     cfg = settings.ephe_config(noa)
     opts = settings.options()
-    states, curves, done, _ = _load_checkpoint(_checkpoint_path(out, noa))
-    assert done == settings.updates
+    path = _checkpoint_path(out, noa)
+    states, curves, done, _ = _load_checkpoint(path)
+    if done != settings.updates:
+        raise RuntimeError(f"{path} holds {done} of {settings.updates} updates; cannot finalise it")
     models, stacked = _group_models(settings, noa)
     R, m = settings.repeats, settings.rollouts
     s_count = len(models) * R
@@ -352,17 +288,15 @@ def _finalize_group(settings, out, noa):
             i = c * R + r
             g = vector_to_gait(jnp.asarray(gam_mean[i]))
             gait = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
-            a = analyze(model, gait, opts)
             speed = float(final[i])
-            if a.get("U_over_lf") is not None and not a.get("diverged"):
-                a["U_over_lf"] = speed / (float(model.segment_length) * float(gait.frequency))
+            a = analyze(model, gait, opts, reward=speed)
             reps.append({
                 "repeat": r,
-                "best_gait": _gait_dict(gam_mean[i], noa),
+                "best_gait": _gait_record(gam_mean[i]),
                 "final_speed_m_s": speed,
                 "final_speed_cm_s": speed * 100,
                 "final_speed_BL_s": speed / bl,
-                "best_sampled": {"gait": _gait_dict(gam_best[i], noa), "reward_m_s": float(np.asarray(states.best_reward)[i])},
+                "best_sampled": {"gait": _gait_record(gam_best[i]), "reward_m_s": float(np.asarray(states.best_reward)[i])},
                 "final_sigma": np.asarray(states.std[i]).tolist(),
                 "n_invalid": int(np.asarray(states.n_invalid)[i]),
                 "learning_curve": {k: curves[k][:, i].tolist() for k in ("mean_reward", "max_reward", "n_invalid")},
@@ -415,22 +349,11 @@ def _finalize_group(settings, out, noa):
     return rows
 
 
-def write_csv(path, rows) -> None:
-    keys = []
-    for r in rows:
-        keys += [k for k in r if k not in keys]
-    buf = io.StringIO()
-    w = csv.DictWriter(buf, fieldnames=keys, lineterminator="\n")
-    w.writeheader()
-    for r in rows:
-        w.writerow({k: ("" if v is None or (isinstance(v, float) and not math.isfinite(v)) else
-                        (f"{v:.6g}" if isinstance(v, float) else v)) for k, v in r.items()})
-    atomic_write_bytes(path, buf.getvalue().encode())
-
-
-def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True, report: bool = True,
+def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True,
               stop_after_updates: int | None = None, callback=None, log=sys.stderr) -> dict:
-    """Run (or continue) a sweep into ``out``.  Returns a dict with ``complete`` and timing.
+    """Run (or continue) a sweep into ``out``: checkpoints, ``cases/*.json`` and ``results.csv``.
+    Returns a dict with ``complete`` and timing.  Figures and ``summary.md`` are the report's
+    (:func:`mubot_jax.study.report.write_report`).
 
     ``stop_after_updates``: stop (after checkpointing) once this many updates ran in this call —
     a test hook that simulates an interruption.  ``callback(noa, update)`` runs after each update's
@@ -468,14 +391,10 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
     for noa in settings.noa:
         rows += _finalize_group(settings, out, noa)
     write_csv(out / "results.csv", rows)
-    if report:
-        from .report import write_report
-
-        write_report(out)
     wall = time.perf_counter() - t0
     rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
     if log is not None:
         work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
-                "no updates left to run (finished earlier; re-analysed and re-reported)")
+                "no updates left to run (finished earlier; re-analysed)")
         print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, {work}", file=log)
     return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows)}

@@ -6,13 +6,15 @@ along e and n.  The lateral velocity of the body slice at distance s ∈ [0, L] 
 Wrenches are (τ_p, f_e, f_n): torque about p (about ẑ) and force components along e, n.
 
 * Added mass (C_a, Eq. 5–6): not here.  The fluid momentum ∫ m̄ w n ds of the added-mass volume is
-  carried as an added inertia in :func:`mubot_jax.model.link_constants` and its velocity-product
-  (Kirchhoff) terms appear in the bias force of :mod:`mubot_jax.dynamics`, so the acceleration
+  carried as an added inertia in :func:`mubot_jax.physics.model.link_constants` and its velocity-product
+  (Kirchhoff) terms appear in the bias force of :mod:`mubot_jax.physics.dynamics`, so the acceleration
   terms of Eq. 5 are implicit in the solve — never lagged.  :func:`added_mass_wrench` rebuilds the
   wrench for diagnostics.
 * Boundary pressure (C_p, Eq. 5): along e only, through the axis, hence no torque about p.
 * Friction (C_f, Eq. 7): along e.
-* Drag (C_d, Eq. 7): along n, integrated over s exactly (default) or by Gauss–Legendre quadrature.
+* Drag (C_d, Eq. 7): along n, integrated over s by 4-point Gauss–Legendre quadrature (the default,
+  ``Model.n_quad = 4``) or exactly (``n_quad = 0``); on optimised gaits the two rewards differ by at
+  most 5e-4 relative (docs/convergence.md) and the exact form is 1.8x slower on XLA:CPU.
 
 All functions are written for scalars (one link of one swimmer) and broadcast.
 """
@@ -58,7 +60,7 @@ def drag_wrench(coef, quad_s, quad_w, omega, v):
 
 
 def drag_wrench_exact(coef, length, omega, v):
-    """Drag of Eq. 7 integrated exactly (the default; ``Model.n_quad = 0``).  Returns (τ_p, f_n).
+    """Drag of Eq. 7 integrated exactly (``Model.n_quad = 0``; the default is quadrature).  Returns (τ_p, f_n).
 
     w(s) = v + sω is linear, so |w|w is a signed square on each side of its zero:
       * w keeps its sign on the link (v·w(L) ≥ 0): |w|w = sgn(v) w², a polynomial —
@@ -86,11 +88,11 @@ def drag(coef, length, quad_s, quad_w, omega, v):
     return drag_wrench(coef, quad_s, quad_w, omega, v)
 
 
-def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_e, a_n):
+def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_n):
     """Reactive added-mass wrench on a link (diagnostics): −(M_a A + V ×* M_a V).
 
     M_a = m̄ [[L³/3, 0, L²/2], [0, 0, 0], [L²/2, 0, L]] in (ω, e, n) at p; A = (α, a_e, a_n) is the
-    link's spatial acceleration in its frame.  Evaluated, this is the C_p = 0 part of Eq. 5 derived
+    link's spatial acceleration in its frame (a_e does not enter: M_a has no longitudinal entry).  Evaluated, this is the C_p = 0 part of Eq. 5 derived
     from the rate of change of the added-mass volume's momentum and angular momentum about p:
       f_e = +m̄(L v ω + ½ L² ω²),  f_n = −m̄(L v̇ + ½ L² ω̇),
       τ_p = −m̄(½ L² v̇ + ⅓ L³ ω̇) − u m̄ (L v + ½ L² ω).
@@ -101,5 +103,4 @@ def added_mass_wrench(added_w, added_wy, added_y, omega, u, v, alpha, a_e, a_n):
     tau = -(added_w * alpha + added_wy * a_n + u * h_n)
     f_e = omega * h_n
     f_n = -(added_wy * alpha + added_y * a_n)
-    del a_e  # no longitudinal added mass in slender-body theory
     return tau, f_e, f_n

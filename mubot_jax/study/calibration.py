@@ -1,7 +1,7 @@
 """Calibration of what the paper leaves unstated, and how the sweep's results move with it.
 
 The paper gives neither the coil resistance R, nor bounds on the voltage amplitude e_j, nor the
-input frequency band (model-gaps.md).  They decide the results, so we pick them by one documented
+input frequency band (docs/parameters.md).  They decide the results, so we pick them by one documented
 procedure and report the sensitivity of the 36-case study to each (docs/calibration.md):
 
 1. **Fit** (:func:`fit_amplitude_cap`): the paper's fastest case only (NoA 6, HM-4, high
@@ -9,8 +9,9 @@ procedure and report the sensitivity of the 36-case study to each (docs/calibrat
    caps e_max (R and the frequency band fixed), and interpolate the cap at which the best repeat
    reaches the paper's speed.  R and e_max are not separately identifiable: the actuator torque
    is k_T(E − k_EMF φ̇)/R (Eq. 1) and the back-EMF term is ~0.1% of the drive here, so only e_max/R
-   matters to that precision — we keep R at :data:`mubot_jax.model.COIL_RESISTANCE` and fit e_max.
-   The frequency band is held at the prototype's 0.5–2.5 Hz (model-gaps.md), then varied below.
+   matters to that precision — we keep R at :data:`mubot_jax.physics.model.COIL_RESISTANCE` and fit
+   e_max.  The frequency band is held at the prototype's 0.5–2.5 Hz (docs/calibration.md), then
+   varied below.
 2. **Sensitivity** (:func:`sensitivity_study`): the full sweep at the calibrated values and with
    each of R, e_max and the band changed one at a time; per variant the fastest and slowest cases,
    the paper's two headline cases, the rank correlation of the 36 speeds with the baseline's,
@@ -29,8 +30,10 @@ from pathlib import Path
 
 import numpy as np
 
-from .report import HM_ORDER, PAPER, ST_ORDER, load_cases
-from .sweep import SweepSettings, atomic_write_bytes, atomic_write_json, case_name, run_sweep
+from .io import atomic_write_bytes, atomic_write_json
+from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
+from .report import load_cases, write_report
+from .sweep import SweepSettings, run_sweep
 
 #: voltage caps tried by the fit, V
 FIT_GRID_V = (2.0, 2.5, 3.0, 3.5, 4.0, 5.0)
@@ -125,7 +128,7 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
     for e in grid:
         s = dataclasses.replace(base, noa=(noa,), stiffness=(stiffness,), hm=(hm,), amplitude_max=float(e))
         folder = out / f"e_max_{e:g}V"
-        run_sweep(s, folder, progress=progress, report=False)
+        run_sweep(s, folder, progress=progress)
         rows.append({"amplitude_max_V": float(e), **_case_speed(folder, noa, stiffness, hm)})
     e_fit = interpolate_crossing([r["amplitude_max_V"] for r in rows], [r["speed_cm_s"] for r in rows], target_cm_s)
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target_cm_s, "resistance_ohm": base.resistance,
@@ -141,26 +144,31 @@ def summarize_sweep(out) -> dict:
     speed = {n: (np.nan if S[n]["speed_cm_s"] is None else float(S[n]["speed_cm_s"])) for n in names}
     bl = {n: (np.nan if S[n]["speed_BL_s"] is None else float(S[n]["speed_BL_s"])) for n in names}
     v = np.array([speed[n] for n in names])
-    fi, si = int(np.nanargmax(v)), int(np.nanargmin(v))
-    res = {
-        "speeds_cm_s": speed,
-        "fastest": {"case": names[fi], "speed_cm_s": v[fi], "speed_BL_s": bl[names[fi]]},
-        "slowest": {"case": names[si], "speed_cm_s": v[si], "speed_BL_s": bl[names[si]]},
-    }
+    res = {"speeds_cm_s": speed, "n_cases": len(names), "n_valid": int(np.sum(np.isfinite(v)))}
+    if res["n_valid"]:
+        fi, si = int(np.nanargmax(v)), int(np.nanargmin(v))
+        res["fastest"] = {"case": names[fi], "speed_cm_s": v[fi], "speed_BL_s": bl[names[fi]]}
+        res["slowest"] = {"case": names[si], "speed_cm_s": v[si], "speed_BL_s": bl[names[si]]}
+    else:  # every case diverged: nothing to rank
+        res["fastest"] = res["slowest"] = {"case": None, "speed_cm_s": float("nan"), "speed_BL_s": float("nan")}
     for tag in ("fastest", "slowest"):
         p = PAPER[tag]
         n = case_name(p["noa"], p["stiffness"], p["hm"])
         if n in speed:
             res[f"paper_{tag}"] = {"case": n, "speed_cm_s": speed[n], "speed_BL_s": bl[n]}
     hms = sorted({c["case"]["hm"] for c in cases}, key=HM_ORDER.index)
-    mean_hm = {h: float(np.nanmean([speed[c["case"]["name"]] for c in cases if c["case"]["hm"] == h])) for h in hms}
+    def mean(values):  # NaN (no warning) when every value is NaN
+        values = np.asarray(values, float)
+        return float(np.mean(values[np.isfinite(values)])) if np.any(np.isfinite(values)) else float("nan")
+
+    mean_hm = {h: mean([speed[c["case"]["name"]] for c in cases if c["case"]["hm"] == h]) for h in hms}
     res["hm_mean_cm_s"] = mean_hm
-    res["hm_order"] = sorted(hms, key=lambda h: -mean_hm[h])
+    res["hm_order"] = sorted(hms, key=lambda h: -mean_hm[h] if math.isfinite(mean_hm[h]) else math.inf)
     # NoA trends over the (stiffness, HM) pairs present at every NoA
     noas = sorted({c["case"]["noa"] for c in cases})
     up = down_bl = total = 0
     if len(noas) > 1:
-        for st in ST_ORDER:
+        for st in STIFFNESS_ORDER:
             for h in hms:
                 ns = [case_name(n, st, h) for n in noas]
                 if all(n in speed for n in ns):
@@ -174,7 +182,7 @@ def summarize_sweep(out) -> dict:
         counts = {}
         for c in cases:
             if c["case"]["hm"] == h:
-                m = c["summary"]["balancing_mechanism"]
+                m = c["summary"]["balancing_mechanism"] or "none (diverged)"
                 counts[m] = counts.get(m, 0) + 1
         bal[h] = max(counts, key=counts.get) + f" ({max(counts.values())}/{sum(counts.values())})"
     res["balancing"] = bal
@@ -190,7 +198,8 @@ def sensitivity_study(base: SweepSettings, out, *, progress: bool = True, only=N
         if only is not None and name not in only:
             continue
         folder = out / _slug(name)
-        run_sweep(s, folder, progress=progress, report=True)
+        run_sweep(s, folder, progress=progress)
+        write_report(folder)
         r = summarize_sweep(folder)
         r.update(folder=str(folder), resistance_ohm=s.resistance, amplitude_max_V=s.amplitude_max,
                  frequency_band_Hz=[s.frequency_min, s.frequency_max])
@@ -207,9 +216,19 @@ def _f(x, nd=3):
     return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
-def _short(name):  # noa6_H_HM-4 -> 6/HM-4/H
-    noa, st, hm = name[3:].split("_")
-    return f"{noa}/{hm}/{st}"
+def _short(name):  # noa6_H_HM-4 -> 6/HM-4/H; "–" for no case
+    return "–" if name is None else case_label(name)
+
+
+def _paper_case(tag: str) -> str:
+    p = PAPER[tag]
+    return case_label(case_name(p["noa"], p["stiffness"], p["hm"]))
+
+
+def _paper_line() -> str:
+    return "Paper: " + ", ".join(
+        f"{tag} {_paper_case(tag)} {PAPER[tag]['speed_cm_s']} cm/s ({PAPER[tag]['speed_BL_s']:.2f} BL/s)"
+        for tag in ("fastest", "slowest")) + "."
 
 
 def markdown(fit: dict | None, rows: dict) -> str:
@@ -228,9 +247,9 @@ def markdown(fit: dict | None, rows: dict) -> str:
             lines += ["", f"Interpolated cap: **e_max = {fit['amplitude_max_V']} V**.", ""]
     if rows:
         lines += ["## Sensitivity of the 36-case sweep (one change at a time)", "",
-                  "NoA/HM/stiffness; speeds of the best repeat. Paper: fastest 6/HM-4/H 13.3 cm/s (0.60 BL/s), "
-                  "slowest 2/HM-2/H 4.32 cm/s (0.37 BL/s).", "",
-                  "| variant | R Ω | e_max V | f Hz | fastest | slowest | 6/HM-4/H cm/s | 2/HM-2/H cm/s | "
+                  "NoA/HM/stiffness; speeds of the best repeat. " + _paper_line(), "",
+                  f"| variant | R Ω | e_max V | f Hz | fastest | slowest | {_paper_case('fastest')} cm/s | "
+                  f"{_paper_case('slowest')} cm/s | "
                   "ρ vs baseline | HM order (mean speed) | speed ↑ NoA | BL/s ↓ NoA | friction balanced by (HM-1..4) |",
                   "| " + " | ".join(["---"] * 13) + " |"]
         for name, r in rows.items():

@@ -11,7 +11,7 @@ from typing import Callable
 
 import jax
 
-from ._jit import materialize
+from ..xla import materialize
 
 METHODS = ("rk4", "rk2", "euler")
 
@@ -22,7 +22,7 @@ def _axpy(a, x, y):
 
 def rk4_step(f: Callable, t, y, dt):
     """Classical 4th-order Runge–Kutta: y(t+dt) from dy/dt = f(t, y)."""
-    # Each stage derivative is stored once (see _jit.materialize) rather than re-derived inside
+    # Each stage derivative is stored once (see mubot_jax.xla.materialize) rather than re-derived inside
     # every kernel of the next stage.
     k1 = materialize(f(t, y))
     k2 = materialize(f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y)))

@@ -1,12 +1,12 @@
 """Per-case analyses of an optimised gait (paper Figs. 4–7), from a re-simulated swim.
 
-:func:`analyze` runs :func:`~mubot_jax.simulate` + :func:`~mubot_jax.diagnose` for one model and
+:func:`analyze` runs :func:`~mubot_jax.physics.rollout.simulate` + :func:`~mubot_jax.physics.diagnostics.diagnose` for one model and
 gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md §Analyses):
 
 * window: the stored samples with t ≥ T − window (the reward window).
 * swimming direction u: the circular mean of the head heading ψ over the window (as the reward).
 * speed: COM displacement over the window projected on u, divided by the window length (m/s);
-  the sweep reports the exact reward from :func:`~mubot_jax.batch_rewards` beside it.
+  the sweep reports the exact reward from :func:`~mubot_jax.physics.rollout.batch_rewards` beside it.
 * wavelength: each joint angle φ_j(t) is fitted over the window by least squares with
   a + b·cos(2πft) + c·sin(2πft); its phase θ_j (cycles) is the lag of the fundamental.  The lag per
   joint Δ = mean of the consecutive differences of θ wrapped into (−½, ½] (actuated joints
@@ -14,7 +14,8 @@ gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md �
   segment_length / Δ (positive for a tail-ward travelling wave).
 * Ā: √2 × the standard deviation (the amplitude of a sinusoid) of each link midpoint's lateral
   displacement (normal to u, relative to the centre of mass) over the window, averaged over links;
-  reported as Ā/l.  U/(lf) = speed / (segment_length · f).
+  reported as Ā/l.  U/(lf) = U / (segment_length · f) with U the paper's reward when it is given
+  (``reward=``, as the sweep does), else the speed above.
 * thrust by mechanism: world force on each link projected on u, averaged over the window (N);
   ``thrust_total`` sums over all links (body + fin); ``thrust_per_link`` keeps the links
   (0 head, 1..NoA−1 body, NoA peduncle, NoA+1 fin).
@@ -28,10 +29,10 @@ import math
 
 import numpy as np
 
-from .diagnostics import MECHANISMS, diagnose, link_geometry
-from .gait import Gait
-from .model import Model
-from .rollout import SimOptions, simulate
+from ..physics.diagnostics import MECHANISMS, diagnose, link_geometry
+from ..physics.gait import Gait
+from ..physics.model import Model
+from ..physics.rollout import SimOptions, simulate
 
 
 def window_mask(t, options: SimOptions) -> np.ndarray:
@@ -68,8 +69,10 @@ def wave_lag(thetas) -> float:
     return float(np.mean(d))
 
 
-def analyze(model: Model, gait: Gait, options: SimOptions) -> dict:
-    """Re-simulate ``gait`` on ``model`` and return the per-case numbers (see module doc)."""
+def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None = None) -> dict:
+    """Re-simulate ``gait`` on ``model`` and return the per-case numbers (see module doc).
+
+    ``reward``: the paper's reward of this gait (m/s) when the caller has it; U/(lf) uses it."""
     traj = simulate(model, gait, options=options)
     diag = diagnose(model, gait, traj)
     t = np.asarray(traj.t)
@@ -132,7 +135,7 @@ def analyze(model: Model, gait: Gait, options: SimOptions) -> dict:
         "wavelength_m": wavelength,
         "link_lateral_amplitude_m": amp_links.tolist(),
         "A_bar_over_l": a_bar / seg,
-        "U_over_lf": speed / (seg * freq),
+        "U_over_lf": (speed if reward is None else reward) / (seg * freq),
         "thrust_total_N": thrust_total,
         "thrust_per_link_N": thrust_per_link,
         "drag_thrust_per_link_N": thrust_per_link["drag"],

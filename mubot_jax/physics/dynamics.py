@@ -17,16 +17,21 @@ Planar spatial algebra, in each link's frame at its anterior point p:
 
 from __future__ import annotations
 
-from typing import Any, NamedTuple
+import dataclasses
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 
+from ..xla import materialize
 from . import hydro
-from ._jit import materialize
+from .gait import Gait, voltage_coefficients
 from .model import LinkConstants, Model, joint_stiffnesses, link_constants
 
 
-class StepParams(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class StepParams:
     """Everything the hot step needs, precomputed once per rollout (tuples of scalars).
 
     links: per-link constants (NoA+2 of each).
@@ -45,10 +50,8 @@ class StepParams(NamedTuple):
     omega_drive: Any
 
 
-def step_params(model: Model, gait) -> StepParams:
+def step_params(model: Model, gait: Gait) -> StepParams:
     """Precompute :class:`StepParams` from a model and a gait (traceable)."""
-    from .gait import voltage_coefficients
-
     if gait.noa != model.noa:
         raise ValueError(f"gait has {gait.noa} actuators but the model has NoA={model.noa}")
     a, b = voltage_coefficients(gait)
@@ -78,7 +81,9 @@ def joint_torques(params: StepParams, t, phi, phid):
     return total, spring, act
 
 
-class LinkKinematics(NamedTuple):
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class LinkKinematics:
     """Per-link velocities in link frames and per-joint transforms (tuples)."""
 
     omega: tuple  # ω_i, rad/s
@@ -184,7 +189,7 @@ def articulated_body(links: LinkConstants, kin: LinkKinematics, tau, f_ext):
         pp = pa[i - 1]
         pa[i - 1] = [pp[0] + q0 + ln * r2, pp[1] + r1, pp[2] + r2]
         joint[i] = (inv_d, uu, a00, a01, a02)
-        # Store each articulated inertia and bias once (see _jit.materialize): without this XLA:CPU
+        # Store each articulated inertia and bias once (see mubot_jax.xla.materialize): without this XLA:CPU
         # re-derives the whole inward pass inside every kernel that reads it.
         ia[i - 1], pa[i - 1], joint[i] = materialize((ia[i - 1], pa[i - 1], joint[i]))
     # Floating base: solve I^A_0 a_0 = −p^A_0 (3×3 symmetric, by cofactors).
@@ -216,14 +221,34 @@ def articulated_body(links: LinkConstants, kin: LinkKinematics, tau, f_ext):
     return acc, tuple(phidd)
 
 
-def accelerations(params: StepParams, t, q, qd, *, return_details: bool = False):
-    """q̈ for one swimmer at time t.  ``q``, ``qd`` are tuples of n+2 scalars (see module doc)."""
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class AccelerationDetails:
+    """The intermediates of one :func:`accelerations_with_details` call, for diagnostics.
+
+    kin: :class:`LinkKinematics`.  acc: per-link spatial accelerations (α, a_e, a_n) in link frames.
+    pressure, friction, drag: per-link wrenches (τ_p, f_e, f_n) of Eq. 5 (C_p) and Eq. 7.
+    tau, spring, actuator: joint torques (total, Eq. 11–12 spring, Eq. 1 actuator), N·m.
+    """
+
+    kin: LinkKinematics
+    acc: Any
+    pressure: Any
+    friction: Any
+    drag: Any
+    tau: Any
+    spring: Any
+    actuator: Any
+
+
+def accelerations_with_details(params: StepParams, t, q, qd) -> tuple[tuple, AccelerationDetails]:
+    """``(q̈, details)`` for one swimmer at time t; ``q``, ``qd`` are tuples of n+2 scalars."""
     links = params.links
-    x, y, psi = q[:3]
+    psi = q[2]
     phi, phid = q[3:], qd[3:]
     base_v, (cpsi, spsi) = base_body_velocity(psi, qd[0], qd[1], qd[2])
-    # Materialisation points (see _jit.materialize): link velocities and transforms, then the
-    # external wrenches and joint torques, are each computed once per stage and stored.
+    # Materialisation points (see mubot_jax.xla.materialize): link velocities and transforms, then
+    # the external wrenches and joint torques, are each computed once per stage and stored.
     kin, base_v, cpsi, spsi = materialize((link_velocities(links, base_v, phi, phid), base_v, cpsi, spsi))
     pressure, friction, drag = fluid_wrenches(links, kin)
     f_ext = [tuple(p + f + d for p, f, d in zip(pr, fr, dr)) for pr, fr, dr in zip(pressure, friction, drag)]
@@ -237,10 +262,14 @@ def accelerations(params: StepParams, t, q, qd, *, return_details: bool = False)
     xdd = -cpsi * acx + spsi * acy
     ydd = -spsi * acx - cpsi * acy
     qdd = (xdd, ydd, al0) + phidd
-    if not return_details:
-        return qdd
-    details = dict(
-        kin=kin, acc=acc, pressure=pressure, friction=friction, drag=drag, tau=tau, spring=spring, actuator=act
-    )
+    details = AccelerationDetails(kin=kin, acc=acc, pressure=pressure, friction=friction, drag=drag, tau=tau,
+                                  spring=spring, actuator=act)
     return qdd, details
 
+
+def accelerations(params: StepParams, t, q, qd) -> tuple:
+    """q̈ (tuple of n+2 scalars: ẍ, ÿ [m/s²], ψ̈, φ̈_j [rad/s²]) for one swimmer at time t.
+
+    The hot path: the details of :func:`accelerations_with_details` are never built into the
+    graph (they are dead code here and XLA drops them)."""
+    return accelerations_with_details(params, t, q, qd)[0]

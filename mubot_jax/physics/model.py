@@ -1,6 +1,8 @@
 """The static description of one μBot and its fluid: geometry, inertia, springs, actuators, fluid.
 
-Everything here is fixed during a swim.  The evolving quantities live in :mod:`mubot_jax.state`.
+Everything here is fixed during a swim.  The evolving quantities (:class:`~mubot_jax.physics.rollout.State`)
+live in :mod:`mubot_jax.physics.rollout`.  The paper's Table I presets and :func:`make_model` (which
+builds a model from them) belong to the study protocol, :mod:`mubot_jax.study.protocol`.
 
 Units: SI throughout (m, kg, s, N, V, A, Ω) unless a name says otherwise (``*_nmm`` = N·mm).
 
@@ -22,7 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Any, Mapping
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -41,20 +43,10 @@ WATER_DENSITY = 1000.0  # kg/m³; the paper's "1.0 kg/m³" must be water's with 
 FIN_LENGTH = 30.0e-3  # m; from 13.3 cm/s <-> 0.60 BL/s at NoA=6 (BL ≈ 22.2 cm, 7 × 27.4 mm + fin)
 COIL_RESISTANCE = 10.0  # Ω; calibration parameter (docs/parameters.md)
 
-#: Table I normalised stiffness K̂b presets, N·mm/rad.
-STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
-#: Table I hydrodynamic models: (Ca, Cp).
-HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
-    "HM-1": (0.0, 0.0),
-    "HM-2": (1.0, 0.0),
-    "HM-3": (1.0, 0.5),
-    "HM-4": (1.0, 1.0),
-}
-#: Sec. III: fixed resistive coefficients of the study.
-PAPER_CF = 0.06
-PAPER_CD = 2.25
-PAPER_AR = 2.0
-
+# --- The study's fixed design and resistive coefficients (Sec. III); the Model's defaults -----
+PAPER_AR = 2.0  # segment aspect ratio AR = l/h
+PAPER_CF = 0.06  # friction coefficient C_f (Eq. 7)
+PAPER_CD = 2.25  # drag coefficient C_d (Eq. 7)
 
 def _static(**kw: Any) -> Any:
     return dataclasses.field(metadata={"static": True}, **kw)
@@ -182,83 +174,14 @@ def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float) -> flo
     return normalized_nmm * aspect_ratio**4 * 1e-3
 
 
-def make_model(
-    noa: int,
-    stiffness: str | float = "H",
-    hm: str | None = "HM-4",
-    *,
-    ca: float | None = None,
-    cp: float | None = None,
-    ar: float = PAPER_AR,
-    cf: float = PAPER_CF,
-    cd: float = PAPER_CD,
-    **overrides: Any,
-) -> Model:
-    """Build a :class:`Model` from the paper's control parameters.
-
-    Args:
-      noa: number of actuators NoA (any integer ≥ 1).
-      stiffness: a Table I preset ``"H"``, ``"M"``, ``"L"`` or the normalised stiffness K̂_b in
-        N·mm/rad (Eq. 13); converted to K̃_b = K̂_b·AR⁴.
-      hm: ``"HM-1"`` … ``"HM-4"`` (Table I), or ``None`` to give ``ca`` and ``cp`` explicitly.
-      ca, cp: override the preset's C_a / C_p.
-      ar: segment aspect ratio AR = l/h; the depth h stays at 13.7 mm, the length becomes AR·h.
-      cf, cd: resistive coefficients (Eq. 7).
-      overrides: any other :class:`Model` field (e.g. ``resistance=8.0``, ``fin_length=0.035``).
-
-    Raises:
-      ValueError: unknown preset or invalid value (naming the field).
-    """
-    if isinstance(stiffness, str):
-        key = stiffness.strip().upper()
-        if key not in STIFFNESS_PRESETS_NMM:
-            raise ValueError(f"stiffness must be one of H, M, L or a number, got {stiffness!r}")
-        k_hat = STIFFNESS_PRESETS_NMM[key]
-    else:
-        k_hat = float(stiffness)
-        if not math.isfinite(k_hat) or k_hat < 0:
-            raise ValueError(f"stiffness must be a finite number >= 0, got {stiffness!r}")
-    if hm is not None:
-        key = hm.strip().upper()
-        if not key.startswith("HM-"):
-            key = "HM-" + key
-        if key not in HYDRO_PRESETS:
-            raise ValueError(f"hm must be one of {', '.join(HYDRO_PRESETS)}, got {hm!r}")
-        ca0, cp0 = HYDRO_PRESETS[key]
-    else:
-        if ca is None or cp is None:
-            raise ValueError("with hm=None both ca and cp must be given")
-        ca0, cp0 = ca, cp
-    ca = ca0 if ca is None else ca
-    cp = cp0 if cp is None else cp
-    if not (isinstance(ar, (int, float)) and math.isfinite(ar) and ar > 0):
-        raise ValueError(f"ar must be a finite number > 0, got {ar!r}")
-    depth = overrides.pop("segment_depth", SEGMENT_DEPTH)
-    fields = dict(
-        noa=noa,
-        segment_length=ar * depth,
-        segment_depth=depth,
-        fin_depth=depth,
-        ca=float(ca),
-        cp=float(cp),
-        cf=float(cf),
-        cd=float(cd),
-        stiffness=stiffness_from_normalized(k_hat, ar),
-    )
-    unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}
-    if unknown:
-        raise ValueError(f"unknown model field(s): {', '.join(sorted(unknown))}")
-    fields.update(overrides)
-    return validate(Model(**fields))
-
-
 # ---- per-link constants used by the dynamics ---------------------------------------------------
 
 
+@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True)
 class LinkConstants:
     """Per-link scalars derived from a :class:`Model`; tuples of length NoA+2 (Python tuples of
-    scalars so that the hot step never indexes a stacked array).
+    scalars so that the hot step never indexes a stacked array).  A pytree: every field is data.
 
     All quantities are in the link frame at the link's anterior point p (see docs/model.md):
       length: L (m).
@@ -306,7 +229,7 @@ def link_constants(model: Model) -> LinkConstants:
         if is_fin:
             mass = rho_b * length * depth * width_or_thickness  # rectangular plate
             i_com = mass * (length**2 + width_or_thickness**2) / 12.0
-            # Plate perimeter 2(h + t) (model-gaps: "plate perimeter for the fin").
+            # Plate perimeter 2(h + t) (docs/parameters.md: the perimeter P_j of Eq. 7 is not given).
             perimeter = 2.0 * (depth + width_or_thickness)
         else:
             mass = rho_b * math.pi / 4.0 * depth * width_or_thickness * length  # elliptic cylinder
@@ -356,7 +279,7 @@ def joint_stiffnesses(model: Model) -> tuple:
 def stack_models(models) -> Model:
     """Stack models that share NoA and n_quad into one model with length-B leaves.
 
-    The result feeds :func:`mubot_jax.rollout.batch_rewards` (one model per rollout), e.g. every
+    The result feeds :func:`mubot_jax.physics.rollout.batch_rewards` (one model per rollout), e.g. every
     case × repeat × rollout of one NoA in the sweep.  A field equal in every model stays a scalar
     (unbatched: one traced value shared by the batch, and the per-link constants derived from it
     are computed once per call instead of once per rollout), while a field that differs becomes a

@@ -16,13 +16,14 @@ import dataclasses
 import math
 from typing import Any
 
+import chex
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..xla import jit
 from . import dynamics
 from .gait import Gait
-from ._jit import jit
 from .integrate import get_step
 from .model import LinkConstants, Model
 
@@ -147,7 +148,9 @@ def forward_speed(com0, com1, heading_cos_sum, heading_sin_sum, window):
     return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * window)
 
 
-def _vector_field(params):
+def vector_field(params):
+    """The first-order ODE y' = f(t, y) of one swimmer, y = (q, q̇) as tuples of scalars."""
+
     def f(t, y):
         q, qd = y
         return qd, dynamics.accelerations(params, t, q, qd)
@@ -155,7 +158,8 @@ def _vector_field(params):
     return f
 
 
-def _initial(model: Model, state: State | None):
+def initial_state(model: Model, state: State | None):
+    """``state`` (default: :func:`rest_state`) as the integrators' (q, q̇) tuples of scalars."""
     if state is None:
         state = rest_state(model)
     n = model.n_joints + 3
@@ -172,9 +176,9 @@ def _advance(f, step, y, t0, dt, n_steps):
 
 def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None = None) -> Trajectory:
     params = dynamics.step_params(model, gait)
-    f = _vector_field(params)
+    f = vector_field(params)
     step = get_step(options.method)
-    y0 = _initial(model, state)
+    y0 = initial_state(model, state)
     dt, k = options.dt, options.save_every
     n_save = options.n_steps // k
 
@@ -192,9 +196,9 @@ def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None
 
 def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None = None):
     params = dynamics.step_params(model, gait)
-    f = _vector_field(params)
+    f = vector_field(params)
     step = get_step(options.method)
-    y0 = _initial(model, state)
+    y0 = initial_state(model, state)
     dt = options.dt
     n1 = options.n_steps - options.n_window
     y = _advance(f, step, y0, 0.0, dt, n1) if n1 > 0 else y0
@@ -221,13 +225,34 @@ reward = jit(_reward, static_argnames=("options",))
 reward.__doc__ = """The paper's reward (forward speed, m/s) of one swim; see the module docstring."""
 
 
-def _batch_axes(tree):
+def batch_axes(tree):
+    """``vmap`` in_axes of a model or gait pytree: 0 for leaves with a batch axis, None for scalars
+    (shared by the whole batch, as :func:`~mubot_jax.physics.model.stack_models` leaves them)."""
     return jax.tree_util.tree_map(lambda x: 0 if np.ndim(x) > 0 else None, tree)
 
 
+def check_batch(model: Model, gaits: Gait) -> int:
+    """The batched API's edge check: amplitude and phase (B, NoA), frequency (B,), and every model
+    leaf a scalar or of length B.  Returns B; ``ValueError`` naming what does not fit."""
+    try:
+        chex.assert_rank(gaits.frequency, 1)
+        batch = int(np.shape(gaits.frequency)[0])
+        chex.assert_shape([gaits.amplitude, gaits.phase], (batch, model.noa))
+    except AssertionError as exc:
+        raise ValueError("gaits must be a batch with amplitude and phase of shape (B, NoA="
+                         f"{model.noa}) and frequency of shape (B,): {exc}") from None
+    for field in dataclasses.fields(model):
+        value = getattr(model, field.name)
+        if not field.metadata.get("static") and np.ndim(value) and np.shape(value)[0] != batch:
+            raise ValueError(f"model.{field.name} has shape {np.shape(value)}; a batched model leaf needs "
+                             f"length B={batch} (the gaits' batch)")
+    return batch
+
+
 @jit(static_argnames=("options",))
-def _batch_rewards(model, gait, options):
-    return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(_batch_axes(model), 0))(model, gait)
+def batched_reward_kernel(model: Model, gait: Gait, options: SimOptions):
+    """The jitted, unsharded kernel of :func:`batch_rewards` (no checks): rewards (B,), m/s."""
+    return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(batch_axes(model), 0))(model, gait)
 
 
 def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *, shard: bool = True):
@@ -242,18 +267,16 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     split over all of them with ``jax.sharding`` — padded to a multiple of the device count
     with copies of the last rollout, and the padding dropped again.
     """
-    batch = int(np.shape(gaits.frequency)[0])
+    batch = check_batch(model, gaits)
     devices = jax.local_devices()
     if not shard or len(devices) == 1 or batch < len(devices):
-        return _batch_rewards(model, gaits, options)
+        return batched_reward_kernel(model, gaits, options)
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     pad = -batch % len(devices)
-    axes = _batch_axes(model)
+    axes = batch_axes(model)
 
-    def padded(x, axis=0):
-        if axis is None:
-            return x
+    def padded(x):
         x = jnp.asarray(x)
         return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
@@ -262,4 +285,4 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     model = jax.tree_util.tree_map(
         lambda x, a: x if a is None else jax.device_put(padded(x), sharding), model, axes
     )
-    return _batch_rewards(model, gaits, options)[:batch]
+    return batched_reward_kernel(model, gaits, options)[:batch]

@@ -105,3 +105,18 @@ def travelling_wave_gait(noa: int, amplitude: float = 3.0, frequency: float = 2.
     """A reasonable hand-made gait: equal amplitudes, phase lag ``waves_per_segment`` per joint."""
     phase = -waves_per_segment * np.arange(noa)
     return make_gait(np.full(noa, amplitude), phase % 1.0, frequency)
+
+
+def gait_to_dict(gait: Gait) -> dict:
+    """The JSON form of one gait (the one schema of every results file): ``amplitude_V`` (NoA),
+    ``phase_cycles`` (NoA, Ψ_1 = 0), ``frequency_Hz``.  Inverse: :func:`gait_from_dict`."""
+    return {"amplitude_V": np.asarray(gait.amplitude).tolist(), "phase_cycles": np.asarray(gait.phase).tolist(),
+            "frequency_Hz": float(np.asarray(gait.frequency))}
+
+
+def gait_from_dict(record: dict) -> Gait:
+    """A checked :class:`Gait` from :func:`gait_to_dict`'s form; ``ValueError`` naming a missing key."""
+    missing = [k for k in ("amplitude_V", "phase_cycles", "frequency_Hz") if k not in record]
+    if missing:
+        raise ValueError(f"a gait record needs {', '.join(missing)}")
+    return make_gait(record["amplitude_V"], record["phase_cycles"], record["frequency_Hz"])

@@ -1,0 +1,255 @@
+"""The flags the commands share, and the trajectory file.
+
+* :func:`add_model_args` — the model flags (NoA, stiffness, HM or C_a/C_p, AR, C_f, C_d, R) of
+  ``simulate``, ``animate`` and ``optimize``; :func:`build_model` turns them into a model.
+* :func:`add_gait_args` / :func:`build_gait` — a hand-made gait (``simulate``, ``animate``).
+* :func:`add_integration_args` / :func:`build_options` — duration, window, dt (and save-every).
+* :func:`add_model_gait_args` / :func:`build` — all three, as ``simulate`` and ``animate`` use them.
+* ``save_npz`` / ``load_npz`` write and read the documented trajectory file.
+
+Defaults come from the API's constants (the model's and the protocol's), never re-typed here.
+Values the API validates (NoA, C_a …, dt …) are not re-checked: its ``ValueError`` already
+becomes one line and exit code 2.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from ..physics import model as _model
+from ..physics.gait import make_gait
+from ..physics.rollout import SimOptions
+from ..study.protocol import PAPER_AR, PAPER_CD, PAPER_CF, make_model, parse_hm, parse_stiffness
+from . import UsageError
+
+_OPTS = SimOptions()
+
+# Defaults of the hand-made travelling wave (mubot_jax.physics.gait.travelling_wave_gait).
+DEFAULT_AMPLITUDE = 3.0  # V
+DEFAULT_FREQUENCY = 2.0  # Hz
+DEFAULT_PHASE_LAG = 0.25  # cycles per joint (a quarter wave per segment)
+
+NPZ_KEYS = (
+    "t", "q", "qd", "com", "points",
+    "noa", "stiffness", "stiffness_label", "stiffness_nm", "hm", "ca", "cp", "ar", "cf", "cd", "resistance",
+    "amplitude", "phase", "frequency",
+    "dt", "duration", "window", "save_every",
+    "speed_m_s", "body_length_m",
+)
+
+
+def add_model_args(parser) -> None:
+    """Add the model flags (Table I presets and the Eq. 1/Eq. 7 coefficients)."""
+    m = parser.add_argument_group("model")
+    m.add_argument("--noa", type=int, default=4, help="number of actuators NoA >= 1 (default 4)")
+    m.add_argument("--stiffness", default="H",
+                   help="H, M, L (Table I) or the normalised stiffness K̂b in N·mm/rad (default H)")
+    m.add_argument("--hm", default=None,
+                   help="hydrodynamic preset 1-4 or HM-1..HM-4 (default HM-4 unless both --ca and --cp are given)")
+    m.add_argument("--ca", type=float, default=None, help="added-mass coefficient C_a (overrides --hm)")
+    m.add_argument("--cp", type=float, default=None, help="pressure coefficient C_p (overrides --hm)")
+    m.add_argument("--ar", type=float, default=PAPER_AR, help=f"segment aspect ratio AR = l/h (default {PAPER_AR:g})")
+    m.add_argument("--cf", type=float, default=PAPER_CF, help=f"friction coefficient C_f (default {PAPER_CF:g})")
+    m.add_argument("--cd", type=float, default=PAPER_CD, help=f"drag coefficient C_d (default {PAPER_CD:g})")
+    m.add_argument("--resistance", type=float, default=_model.COIL_RESISTANCE,
+                   help=f"coil resistance R, ohm (default {_model.COIL_RESISTANCE:g}, docs/calibration.md)")
+
+
+def add_gait_args(parser) -> None:
+    """Add the flags of a hand-made gait (Eq. 14)."""
+    g = parser.add_argument_group("gait (Eq. 14: E_j = e_j sin(2π(f t + Ψ_j)), Ψ_1 = 0)")
+    g.add_argument("--amplitude", default=str(DEFAULT_AMPLITUDE),
+                   help=f"e_j in volts: one value for all actuators or a comma list of NoA values (default {DEFAULT_AMPLITUDE})")
+    ph = g.add_mutually_exclusive_group()
+    ph.add_argument("--phase", default=None,
+                    help="Ψ_2..Ψ_NoA in cycles, comma list of NoA-1 values (or NoA values, Ψ_1 ignored)")
+    ph.add_argument("--phase-lag", type=float, default=None,
+                    help=f"one phase lag per joint in cycles: Ψ_j = -(j-1)·lag mod 1 (default {DEFAULT_PHASE_LAG})")
+    g.add_argument("--frequency", type=float, default=DEFAULT_FREQUENCY,
+                   help=f"input frequency f, Hz (default {DEFAULT_FREQUENCY})")
+
+
+def add_integration_args(parser, *, save_every: bool = True) -> None:
+    """Add the integration flags (defaults: :class:`~mubot_jax.physics.rollout.SimOptions`)."""
+    s = parser.add_argument_group("integration")
+    s.add_argument("--duration", type=float, default=_OPTS.duration,
+                   help=f"swim length, s (default {_OPTS.duration:g}, the paper's)")
+    s.add_argument("--window", type=float, default=_OPTS.window,
+                   help=f"reward window at the end of the swim, s (default {_OPTS.window:g}, the paper's)")
+    s.add_argument("--dt", type=float, default=_OPTS.dt, help=f"time step, s (default {_OPTS.dt:g})")
+    if save_every:
+        s.add_argument("--save-every", type=int, default=_OPTS.save_every,
+                       help=f"steps between stored samples (default {_OPTS.save_every})")
+
+
+def _float_pair(text):
+    import argparse
+
+    try:
+        lo, hi = (float(v) for v in text.split(","))
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected two comma-separated numbers FMIN,FMAX, got {text!r}") from None
+    return lo, hi
+
+
+def add_bounds_args(parser) -> None:
+    """Add the optimisers' gait bounds (not in the paper; calibrated defaults, docs/calibration.md)."""
+    from ..optimise import ephe
+
+    parser.add_argument("--amplitude-max", type=float, default=None,
+                        help=f"voltage amplitude cap e_max, V (default {ephe.AMPLITUDE_MAX:g}, calibrated)")
+    parser.add_argument("--frequency-band", type=_float_pair, metavar="FMIN,FMAX", default=None,
+                        help=f"input frequency band, Hz (default {ephe.FREQUENCY_MIN:g},{ephe.FREQUENCY_MAX:g})")
+
+
+def bounds_from_args(args) -> dict:
+    """The bounds given on the command line as EPHEConfig/SweepSettings fields (none: defaults)."""
+    fields = {}
+    if args.amplitude_max is not None:
+        fields["amplitude_max"] = args.amplitude_max
+    if args.frequency_band is not None:
+        fields["frequency_min"], fields["frequency_max"] = args.frequency_band
+    return fields
+
+
+def add_model_gait_args(parser) -> None:
+    """Add the model, gait and integration flags to an argparse parser."""
+    add_model_args(parser)
+    add_gait_args(parser)
+    add_integration_args(parser)
+
+
+def parse_floats(text, name: str) -> list[float]:
+    """``"1,2.5, 3"`` → ``[1.0, 2.5, 3.0]``; UsageError naming the flag otherwise."""
+    if isinstance(text, (int, float)):
+        return [float(text)]
+    parts = [p.strip() for p in str(text).split(",")]
+    if parts == [""]:
+        return []
+    try:
+        values = [float(p) for p in parts]
+    except ValueError:
+        raise UsageError(f"{name} must be a number or a comma list of numbers, got {text!r}") from None
+    if not all(math.isfinite(v) for v in values):
+        raise UsageError(f"{name} values must be finite, got {text!r}")
+    return values
+
+
+def build_model(args):
+    """Namespace (of :func:`add_model_args`) → ``(model, labels)``; ``labels`` holds the stiffness
+    and HM labels for printing."""
+    stiffness = parse_stiffness(args.stiffness)
+    hm = args.hm
+    if hm is None and not (args.ca is not None and args.cp is not None):
+        hm = "HM-4"
+    if hm is not None:
+        hm = parse_hm(hm)
+    model = make_model(noa=args.noa, stiffness=stiffness, hm=hm, ca=args.ca, cp=args.cp, ar=args.ar,
+                       cf=args.cf, cd=args.cd, resistance=args.resistance)
+    labels = {"stiffness": stiffness if isinstance(stiffness, str) else f"{stiffness:g}", "hm": hm or ""}
+    return model, labels
+
+
+def build_gait(args, noa: int):
+    """Namespace (of :func:`add_gait_args`) → a checked gait for NoA actuators."""
+    amplitude = parse_floats(args.amplitude, "--amplitude")
+    if len(amplitude) == 1:
+        amplitude = amplitude * noa
+    if len(amplitude) != noa:
+        raise UsageError(f"--amplitude needs 1 or NoA={noa} values, got {len(amplitude)} ({args.amplitude!r})")
+    if args.phase is not None:
+        phase = parse_floats(args.phase, "--phase")
+        if len(phase) == noa - 1:
+            phase = [0.0] + phase
+        if len(phase) != noa:
+            raise UsageError(f"--phase needs NoA-1={noa - 1} values (Ψ_2..Ψ_NoA), got {len(phase)} ({args.phase!r})")
+        phase[0] = 0.0
+    else:
+        lag = DEFAULT_PHASE_LAG if args.phase_lag is None else args.phase_lag
+        if not math.isfinite(lag):
+            raise UsageError(f"--phase-lag must be finite, got {lag!r}")
+        phase = [(-lag * j) % 1.0 for j in range(noa)]
+    return make_gait(amplitude=amplitude, phase=phase, frequency=args.frequency)
+
+
+def build_options(args) -> SimOptions:
+    """Namespace (of :func:`add_integration_args`) → :class:`SimOptions` (validated there)."""
+    return SimOptions(dt=args.dt, duration=args.duration, window=args.window,
+                      save_every=getattr(args, "save_every", _OPTS.save_every))
+
+
+def build(args):
+    """Namespace → ``(model, gait, options, labels)``; UsageError/ValueError on bad input."""
+    model, labels = build_model(args)
+    return model, build_gait(args, model.noa), build_options(args), labels
+
+
+def describe(model, gait, options, labels) -> list[str]:
+    """Human-readable lines describing the run (printed by the commands)."""
+    k_hat = float(model.normalized_stiffness_nmm)
+    hm = labels.get("hm") or "custom"
+    amp = ", ".join(f"{float(a):.3g}" for a in np.asarray(gait.amplitude))
+    phase = ", ".join(f"{float(p):.3f}" for p in np.asarray(gait.phase))
+    return [
+        f"model: NoA {model.noa}, stiffness {labels.get('stiffness', '')} (K̂b {k_hat:.4g} N·mm/rad), "
+        f"{hm} (Ca {float(model.ca):g}, Cp {float(model.cp):g}), AR {float(model.aspect_ratio):g}, "
+        f"R {float(model.resistance):g} Ω, BL {100 * float(model.body_length):.2f} cm",
+        f"gait: f {float(gait.frequency):.3g} Hz, e [{amp}] V, Ψ [{phase}] cycles",
+        f"swim: {options.duration:g} s at dt {options.dt:g} s, speed = mean over the last {options.window:g} s",
+    ]
+
+
+def speed_line(speed_m_s: float, body_length_m: float) -> str:
+    return f"speed: {100 * speed_m_s:.3f} cm/s = {speed_m_s / body_length_m:.4f} BL/s"
+
+
+def check_out_path(path: str, suffixes: tuple[str, ...], flag: str = "--out") -> str:
+    """Check the extension and that the parent folder exists (before any slow work)."""
+    ext = os.path.splitext(path)[1].lower()
+    if ext not in suffixes:
+        raise UsageError(f"{flag} must end in {' or '.join(suffixes)}, got {path!r}")
+    parent = os.path.dirname(os.path.abspath(path))
+    if not os.path.isdir(parent):
+        raise UsageError(f"{flag}: folder {parent!r} does not exist")
+    return path
+
+
+def save_npz(path, model, gait, options, labels, traj, points, speed_m_s) -> None:
+    """Write the documented trajectory file (see README, "The .npz file")."""
+    np.savez_compressed(
+        path,
+        t=np.asarray(traj.t), q=np.asarray(traj.q), qd=np.asarray(traj.qd), com=np.asarray(traj.com),
+        points=np.asarray(points),
+        noa=np.int64(model.noa),
+        stiffness=np.float64(model.normalized_stiffness_nmm),
+        stiffness_label=np.str_(labels.get("stiffness", "")),
+        stiffness_nm=np.float64(model.stiffness),
+        hm=np.str_(labels.get("hm", "")),
+        ca=np.float64(model.ca), cp=np.float64(model.cp), ar=np.float64(model.aspect_ratio),
+        cf=np.float64(model.cf), cd=np.float64(model.cd), resistance=np.float64(model.resistance),
+        amplitude=np.asarray(gait.amplitude, dtype=np.float64),
+        phase=np.asarray(gait.phase, dtype=np.float64),
+        frequency=np.float64(gait.frequency),
+        dt=np.float64(options.dt), duration=np.float64(options.duration), window=np.float64(options.window),
+        save_every=np.int64(options.save_every),
+        speed_m_s=np.float64(speed_m_s), body_length_m=np.float64(model.body_length),
+    )
+
+
+def load_npz(path) -> dict:
+    """Read a file written by :func:`save_npz`; UsageError when it is not one."""
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"no such file: {path!r}")
+    try:
+        with np.load(path, allow_pickle=False) as data:
+            out = {k: data[k] for k in data.files}
+    except Exception as exc:  # noqa: BLE001 - any unreadable file is a usage error here
+        raise UsageError(f"cannot read {path!r} as .npz: {exc}") from None
+    missing = [k for k in ("t", "com", "points", "noa", "frequency", "amplitude", "phase",
+                           "speed_m_s", "body_length_m") if k not in out]
+    if missing:
+        raise UsageError(f"{path!r} is not a mubot-jax trajectory file (missing {', '.join(missing)})")
+    return out

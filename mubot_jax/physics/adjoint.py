@@ -1,0 +1,315 @@
+"""Reverse mode through a whole swim: the paper's reward integrated so that its gradient is
+memory-bounded and fast, and the small hashable configs that choose how (as diffrax's adjoints do).
+
+The reward is the same as :func:`mubot_jax.physics.rollout.reward` (forward speed: centre-of-mass
+displacement over the last ``window`` seconds, projected on the circular-mean heading over the
+window, divided by the window), integrated by :func:`reward_scan` in one of three ways:
+
+* :class:`BatchedAdjoint` (default): a discrete adjoint with *batched* step Jacobians.  The forward
+  pass stores every state (``N × 2(NoA+4)`` scalars: 96 kB for a 6 s swim at NoA 4).  The backward
+  pass (a ``jax.custom_vjp``) works through the swim in blocks of ``block`` steps (default
+  :data:`ADJOINT_BLOCK`), latest first: for each block it computes the step Jacobians
+  ``J_i = ∂y_{i+1}/∂y_i`` in one vmapped forward-mode call, runs the adjoint recursion
+  ``λ_i = ȳ_i + J_iᵀ λ_{i+1}`` (a ``d × d`` matrix–vector product per step), then pulls the block's
+  ``λ``'s back to the step parameters in one vmapped reverse-mode call.  It is the exact derivative
+  of the discrete (RK4) map, like ordinary autodiff, only arranged so that the expensive work runs
+  as a few large batched kernels instead of ``N`` sequential small ones; on XLA:CPU, where one
+  swimmer's step is a long chain of tiny scalar kernels, that is what makes the gradient cost a
+  few forward passes rather than tens (docs/gradients.md).  Memory: the states plus one block's
+  Jacobians, ``O(N·d + block·d²)``.
+* :class:`CheckpointedReverse`: √N checkpointing with ordinary reverse mode: the ``N`` RK4 steps
+  are split into ``m ≈ √N`` chunks of ``c = ⌈N/m⌉`` steps; the outer scan over chunks stores only
+  the ``m`` chunk-boundary states and each chunk is wrapped in ``jax.checkpoint``, so its ``c``
+  steps are recomputed during the backward pass.  With ``remat_step`` the step inside a chunk is
+  itself checkpointed, so a chunk being differentiated stores ``c`` states, not every RK4
+  intermediate.  Stored states are ``O(m + c) = O(√N)``; the cost is about one extra forward pass
+  per level, but each backward step is a long sequential chain of small kernels.
+* :class:`PlainReverse`: a plain scan; reverse mode stores every step's intermediates (``O(N)``).
+
+Padding: when ``N`` is not a multiple of the chunk/block size, the steps past ``N`` are masked
+out (the state is passed through unchanged, and their adjoints are zero), so any ``N`` works.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import functools
+import math
+
+import jax
+import jax.numpy as jnp
+
+from . import dynamics
+from .gait import Gait
+from .integrate import get_step
+from .model import Model
+from .rollout import SimOptions, State, centre_of_mass, forward_speed, initial_state, vector_field
+
+#: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
+#: Measured with benchmarks/grad_cost.py (NoA 4, 6 s swim, float32, 2-core CPU): gradient ÷
+#: forward 2.2 at one rollout and about 6 at 12, with 64 → 512 steps per block within ±10 % of
+#: that; 256 keeps one block's Jacobians and batched intermediates to about 3 MB per rollout.
+ADJOINT_BLOCK = 256
+
+#: XLA:CPU runs a loop body sequentially, without thread-pool hand-offs, only when every buffer the
+#: body touches is at most this many bytes (``ThunkExecutor``'s ``execute_sequential_buffer_threshold``,
+#: not configurable).  Above it, each of the step's hundreds of small kernels is scheduled through
+#: the thread pool and a loop runs about 4x slower, so the forward pass of the adjoint stores the
+#: states in inner chunks small enough to stay under it.
+_SEQUENTIAL_BUFFER_BYTES = 512
+
+
+@dataclasses.dataclass(frozen=True)
+class BatchedAdjoint:
+    """Discrete adjoint with batched step Jacobians (the default; module docstring).
+
+    block: steps per block of the backward pass (one vmapped Jacobian call per block)."""
+
+    block: int = ADJOINT_BLOCK
+
+    def __post_init__(self):
+        if not (isinstance(self.block, int) and not isinstance(self.block, bool) and self.block >= 1):
+            raise ValueError(f"block must be an integer >= 1, got {self.block!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class CheckpointedReverse:
+    """√N checkpointing with ordinary reverse mode (module docstring).
+
+    chunk: steps per checkpointed chunk (None: ≈ √N).  remat_step: also recompute each RK4 step
+    inside a chunk being differentiated."""
+
+    chunk: int | None = None
+    remat_step: bool = True
+
+    def __post_init__(self):
+        if self.chunk is not None and not (isinstance(self.chunk, int) and self.chunk >= 1):
+            raise ValueError(f"chunk must be an integer >= 1, got {self.chunk!r}")
+
+
+@dataclasses.dataclass(frozen=True)
+class PlainReverse:
+    """Ordinary reverse mode through a plain scan: stores every step's intermediates (O(N))."""
+
+
+ReverseMode = BatchedAdjoint | CheckpointedReverse | PlainReverse
+#: CLI names of the reverse modes.
+REVERSE_MODES = {"adjoint": BatchedAdjoint, "chunks": CheckpointedReverse, "none": PlainReverse}
+
+
+def reverse_mode(name: str) -> ReverseMode:
+    """The default config of a reverse mode by its CLI name (``adjoint``, ``chunks``, ``none``)."""
+    try:
+        return REVERSE_MODES[name]()
+    except KeyError:
+        raise ValueError(f"reverse mode must be one of {', '.join(REVERSE_MODES)}, got {name!r}") from None
+
+
+def chunking(n_steps: int, chunk: int | None = None) -> tuple[int, int]:
+    """``(n_chunks, chunk_size)`` with ``n_chunks·chunk_size ≥ n_steps`` and waste < ``n_chunks``.
+
+    Default ``chunk`` ≈ √N (the √N checkpointing schedule).
+    """
+    if n_steps < 1:
+        raise ValueError(f"n_steps must be >= 1, got {n_steps}")
+    if chunk is None:
+        m = max(1, int(math.ceil(math.sqrt(n_steps))))
+    else:
+        if not (isinstance(chunk, int) and chunk >= 1):
+            raise ValueError(f"chunk must be an integer >= 1, got {chunk!r}")
+        m = int(math.ceil(n_steps / chunk))
+    c = int(math.ceil(n_steps / m))
+    m = int(math.ceil(n_steps / c))
+    return m, c
+
+
+# ---- discrete adjoint with batched step Jacobians (checkpoint="adjoint") -------------------------
+
+
+def _ravel_state(y):
+    """State pytree ((q_0..), (qd_0..)) → (..., d) array, q first."""
+    return jnp.stack(tuple(y[0]) + tuple(y[1]), axis=-1)
+
+
+def _unravel_state(v, nq: int):
+    return (tuple(v[..., j] for j in range(nq)), tuple(v[..., nq + j] for j in range(nq)))
+
+
+def _as_arrays(params: dynamics.StepParams) -> dynamics.StepParams:
+    """Every leaf a float array (a few leaves are Python constants), as ``jax.vjp`` outputs must be."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(float)), params)
+
+
+def _store_chunking(n: int, dtype, lanes: int) -> tuple[int, int]:
+    """(outer, inner) loop lengths for storing ``n`` states: each stored leaf of the inner loop is
+    ``lanes × inner`` scalars, kept within :data:`_SEQUENTIAL_BUFFER_BYTES` when possible."""
+    per_leaf = _SEQUENTIAL_BUFFER_BYTES // (jnp.dtype(dtype).itemsize * max(1, lanes))
+    return chunking(n, per_leaf if per_leaf >= 1 else 64)
+
+
+def _forward_states(model, gait, y0, n, dt, method, lanes):
+    """States 0..n of the swim as an (n+1, d) array (RK4 steps exactly as the rollout takes them)."""
+    f = vector_field(dynamics.step_params(model, gait))
+    step = get_step(method)
+    m, c = _store_chunking(n, y0[0][0].dtype, lanes)
+    pad = m * c != n
+
+    def inner(carry, _):
+        i, y = carry
+        y_new = step(f, i * dt, y, dt)
+        if pad:  # steps past n pass the state through
+            live = i < n
+            y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), y_new, y)
+        return (i + 1, y_new), y_new
+
+    def outer(carry, _):
+        return jax.lax.scan(inner, carry, None, length=c)
+
+    # A carried step counter, not scanned-over indices: an index array of N entries would be a
+    # buffer over the sequential-execution threshold in the loop body.
+    _, ys = jax.lax.scan(outer, (jnp.zeros((), jnp.int32), y0), None, length=m)
+    states = _ravel_state(jax.tree_util.tree_map(lambda a: a.reshape(m * c), ys))  # states 1..m·c
+    return jnp.concatenate([_ravel_state(y0)[None], states[:n]], axis=0)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(3, 4, 5, 6, 7))
+def _trajectory(model, gait, y0, n, dt, method, block, lanes):
+    """(n+1, d) states of the swim; differentiable in (model, gait, y0) by the batched adjoint."""
+    return _forward_states(model, gait, y0, n, dt, method, lanes)
+
+
+def _trajectory_fwd(model, gait, y0, n, dt, method, block, lanes):
+    states = _forward_states(model, gait, y0, n, dt, method, lanes)
+    return states, (model, gait, states)
+
+
+def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
+    model, gait, states = res
+    d = states.shape[-1]
+    nq = d // 2
+    step = get_step(method)
+    k = min(block, n)
+    nb = -(-n // k)
+    total = nb * k
+    # Step i maps state i to i+1 (i = 0..total-1); steps past n are padding: their states are
+    # state n (finite) and their adjoints are zero, so they contribute exactly nothing.
+    ys = states[:n]
+    lam_in = states_bar[1:]  # ȳ of state i+1, by step i
+    if total > n:
+        ys = jnp.concatenate([ys, jnp.broadcast_to(states[n], (total - n, d))])
+        lam_in = jnp.concatenate([lam_in, jnp.zeros((total - n, d), states_bar.dtype)])
+    ts = jnp.arange(total) * dt  # the same i·dt as the forward pass
+    ptree, pullback = jax.vjp(lambda m, g: _as_arrays(dynamics.step_params(m, g)), model, gait)
+
+    def flat_step(pt, v, t):
+        return _ravel_state(step(vector_field(pt), t, _unravel_state(v, nq), dt))
+
+    def one_block(carry, xs):
+        g, acc = carry  # g = J_{i}ᵀ λ_{i+1} flowing into the block from the later steps
+        yb, tb, lb = xs
+        # (1) the block's step Jacobians, one vmapped forward-mode call: (k, d, d)
+        jac = jax.vmap(jax.jacfwd(lambda v, t: flat_step(ptree, v, t)))(yb, tb)
+
+        # (2) the adjoint recursion through the block, latest step first
+        def back(g, x):
+            jk, lk = x
+            lam = lk + g  # λ_{i+1}
+            return lam @ jk, lam
+
+        g, lams = jax.lax.scan(back, g, (jac, lb), reverse=True)
+        # (3) Σ_i λ_{i+1}ᵀ ∂step_i/∂params, one vmapped reverse-mode call.  The parameters are
+        # broadcast per step so the transposed program has no reductions inside; summed after.
+        pk = jax.tree_util.tree_map(lambda x: jnp.broadcast_to(x, (yb.shape[0],) + jnp.shape(x)), ptree)
+        per = jax.vmap(jax.grad(lambda pt, v, t, lam: jnp.dot(flat_step(pt, v, t), lam)))(pk, yb, tb, lams)
+        acc = jax.tree_util.tree_map(lambda a, p: a + jnp.sum(p, axis=0), acc, per)
+        return (g, acc), None
+
+    zero = jax.tree_util.tree_map(jnp.zeros_like, ptree)
+    xs = (ys.reshape(nb, k, d), ts.reshape(nb, k), lam_in.reshape(nb, k, d))
+    (g, acc), _ = jax.lax.scan(one_block, (jnp.zeros((d,), states.dtype), zero), xs, reverse=True)
+    model_bar, gait_bar = pullback(acc)
+    return model_bar, gait_bar, _unravel_state(states_bar[0] + g, nq)
+
+
+_trajectory.defvjp(_trajectory_fwd, _trajectory_bwd)
+
+
+def _reward_adjoint(model, gait, options, state, block, lanes):
+    y0 = initial_state(model, state)
+    n = options.n_steps
+    n1 = n - options.n_window
+    states = _trajectory(model, gait, y0, n, options.dt, options.method, block, lanes)
+    links = dynamics.step_params(model, gait).links
+    nq = len(y0[0])
+    com0 = centre_of_mass(links, tuple(states[n1, j] for j in range(nq)))
+    com1 = centre_of_mass(links, tuple(states[n, j] for j in range(nq)))
+    psi = states[n1 + 1:, 2]  # headings of the window's states n1+1..n
+    return forward_speed(com0, com1, jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi)), options.window)
+
+
+def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | None = None,
+                reverse: ReverseMode = BatchedAdjoint(), lanes: int = 1):
+    """The paper's reward (m/s) of one swimmer, differentiable; ``reverse`` picks how reverse mode
+    runs (:class:`BatchedAdjoint`, :class:`CheckpointedReverse` or :class:`PlainReverse`).
+
+    Pure and traceable (not jitted: :mod:`mubot_jax.physics.gradients` jits it at the API edge).
+    ``lanes``: how many rollouts the caller vmaps together (a static hint for the adjoint's state
+    storage, see :data:`_SEQUENTIAL_BUFFER_BYTES`)."""
+    if isinstance(reverse, BatchedAdjoint):
+        return _reward_adjoint(model, gait, options, state, reverse.block, lanes)
+    if not isinstance(reverse, (CheckpointedReverse, PlainReverse)):
+        raise ValueError(f"reverse must be BatchedAdjoint(), CheckpointedReverse() or PlainReverse(), got {reverse!r}")
+    params = dynamics.step_params(model, gait)
+    f = vector_field(params)
+    step = get_step(options.method)
+    y0 = initial_state(model, state)
+    dt = options.dt
+    n = options.n_steps
+    n1 = n - options.n_window  # steps before the reward window
+    links = params.links
+    zero = jnp.zeros_like(y0[0][0])
+    com_start = centre_of_mass(links, y0[0])
+
+    def one(carry, i):
+        """Step i (0-based) → state i+1; accumulate heading in the window; latch COM at n1."""
+        y, hc, hs, cx, cy = carry
+        y_new = step(f, i * dt, y, dt)
+        live = i < n  # padding steps pass the state through
+        y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), y_new, y)
+        in_window = jnp.logical_and(live, i >= n1)
+        psi = y_new[0][2]
+        hc = hc + jnp.where(in_window, jnp.cos(psi), 0.0)
+        hs = hs + jnp.where(in_window, jnp.sin(psi), 0.0)
+        if n1 > 0:
+            latch = i + 1 == n1
+            mx, my = centre_of_mass(links, y_new[0])
+            cx = jnp.where(latch, mx, cx)
+            cy = jnp.where(latch, my, cy)
+        return (y_new, hc, hs, cx, cy)
+
+    carry0 = (y0, zero, zero, com_start[0], com_start[1])
+    if isinstance(reverse, PlainReverse):
+        def body(carry, i):
+            return one(carry, i), None
+
+        carry, _ = jax.lax.scan(body, carry0, jnp.arange(n))
+    else:
+        m, c = chunking(n, reverse.chunk)
+        step_fn = jax.checkpoint(one) if reverse.remat_step else one
+
+        def inner(carry, i):
+            return step_fn(carry, i), None
+
+        @jax.checkpoint
+        def run_chunk(carry, k):
+            carry, _ = jax.lax.scan(inner, carry, k * c + jnp.arange(c))
+            return carry
+
+        def outer(carry, k):
+            return run_chunk(carry, k), None
+
+        carry, _ = jax.lax.scan(outer, carry0, jnp.arange(m))
+    y, hc, hs, cx, cy = carry
+    return forward_speed((cx, cy), centre_of_mass(links, y[0]), hc, hs, options.window)
+
+

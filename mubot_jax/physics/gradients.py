@@ -1,0 +1,110 @@
+"""Gradients of the paper's reward through the whole swim: w.r.t. every model field and the gait.
+
+Public, jitted at this edge (docs/gradients.md):
+  * :func:`batch_reward_and_grad` — rewards and gradients of a batch of gaits (and optionally of
+    models), one vmapped call; the one compiled gradient kernel of the package.
+  * :func:`reward_and_grad` — the same for one swimmer.
+  * :func:`sensitivities`, :func:`batch_sensitivities` — ∂U/∂C_a, ∂U/∂C_p, ∂U/∂K̂_b, ∂U/∂R.
+
+How reverse mode runs is a small hashable config from :mod:`mubot_jax.physics.adjoint`
+(``reverse=BatchedAdjoint()`` by default; ``CheckpointedReverse()``, ``PlainReverse()``).
+Compiling a gradient is expensive (tens of seconds on a 2-core CPU): call the same function with
+the same static options, reverse mode and batch size to reuse the compilation.
+"""
+
+from __future__ import annotations
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..xla import jit
+from .adjoint import BatchedAdjoint, ReverseMode, reward_scan
+from .gait import Gait
+from .model import Model
+from .rollout import SimOptions, batch_axes, check_batch
+
+
+def _value_and_grad(model, gait, options, reverse, lanes):
+    fn = lambda m, g: reward_scan(m, g, options, None, reverse, lanes)  # noqa: E731
+    value, (gm, gg) = jax.value_and_grad(fn, argnums=(0, 1))(model, gait)
+    return value, gm, gg
+
+
+@jit(static_argnames=("options", "reverse"))
+def batched_gradient_kernel(model: Model, gaits: Gait, options: SimOptions, reverse: ReverseMode):
+    """The jitted kernel of :func:`batch_reward_and_grad` (float leaves expected; no checks)."""
+    # Model leaves with a leading axis (stack_models) are vmapped with the gaits; scalar leaves are
+    # shared (in_axes None), which is the one-model kernel unchanged.
+    lanes = int(np.shape(gaits.frequency)[0])
+    return jax.vmap(lambda m, g: _value_and_grad(m, g, options, reverse, lanes),
+                    in_axes=(batch_axes(model), 0))(model, gaits)
+
+
+def as_float(tree):
+    """Every leaf of a pytree as an array of the default float dtype (what the kernels trace)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(float)), tree)
+
+
+def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
+                          reverse: ReverseMode = BatchedAdjoint()):
+    """Rewards (B,) m/s and gradients of a batch of gaits, in one jitted, vmapped call.
+
+    Args:
+      model: a :class:`Model` shared by the batch, or with length-B leaves (one model per rollout,
+        from :func:`~mubot_jax.physics.model.stack_models`, e.g. a C_a × C_p grid).
+      gaits: a :class:`Gait` with leading axis B: amplitude (B, NoA) V, phase (B, NoA) cycles,
+        frequency (B,) Hz.
+      options: :class:`SimOptions` (static).
+      reverse: how reverse mode runs (:mod:`mubot_jax.physics.adjoint`; static).
+
+    Returns:
+      ``(rewards, grad_model, grad_gait)``: every leaf of ``grad_model`` (a :class:`Model` of
+      ∂U/∂field, e.g. ``.stiffness`` per N·m/rad of K̃_b) and ``grad_gait`` (a :class:`Gait`:
+      ``.amplitude`` per V, ``.phase`` per cycle — entry 0 is 0, Ψ_1 is ignored — ``.frequency``
+      per Hz) has a leading axis B.  NaN marks a rollout that diverged.
+    """
+    check_batch(model, gaits)
+    return batched_gradient_kernel(as_float(model), as_float(gaits), options, reverse)
+
+
+def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions(), *,
+                    reverse: ReverseMode = BatchedAdjoint()):
+    """``(reward, grad_model, grad_gait)`` of one swim: :func:`batch_reward_and_grad` with B = 1."""
+    gaits = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], gait)
+    v, gm, gg = batch_reward_and_grad(model, gaits, options, reverse=reverse)
+    first = lambda t: jax.tree_util.tree_map(lambda x: x[0], t)  # noqa: E731
+    return v[0], first(gm), first(gg)
+
+
+def _sensitivity_dict(value, grad_model: Model, aspect_ratio) -> dict:
+    dk = np.asarray(grad_model.stiffness, dtype=float)
+    return {
+        "reward": np.asarray(value, dtype=float),
+        "dU_dCa": np.asarray(grad_model.ca, dtype=float),
+        "dU_dCp": np.asarray(grad_model.cp, dtype=float),
+        # K̃_b = K̂_b·AR⁴/10³ (Eq. 13, K̂_b in N·mm/rad), so ∂U/∂K̂_b = ∂U/∂K̃_b · AR⁴/10³
+        "dU_dKb_hat": dk * np.asarray(aspect_ratio, dtype=float) ** 4 / 1e3,
+        "dU_dstiffness_nm": dk,
+        "dU_dR": np.asarray(grad_model.resistance, dtype=float),
+    }
+
+
+def sensitivities(model: Model, gait: Gait, options: SimOptions = SimOptions(), **kw) -> dict:
+    """∂U/∂C_a, ∂U/∂C_p, ∂U/∂K̂_b, ∂U/∂R at (model, gait) (U in m/s), plus the reward (floats).
+
+    ``dU_dKb_hat`` is per N·mm/rad of the *normalised* stiffness K̂_b (Table I) and
+    ``dU_dstiffness_nm`` per N·m/rad of K̃_b (``model.stiffness``).  ``kw`` go to
+    :func:`reward_and_grad` (``reverse``)."""
+    value, gm, _ = reward_and_grad(model, gait, options, **kw)
+    return {k: float(v) for k, v in _sensitivity_dict(value, gm, model.aspect_ratio).items()}
+
+
+def batch_sensitivities(model: Model, gaits: Gait, options: SimOptions = SimOptions(), **kw) -> dict:
+    """:func:`sensitivities` for a batch (arguments as :func:`batch_reward_and_grad`), in one call.
+
+    Returns a dict of numpy arrays of shape (B,): ``reward`` (m/s), ``dU_dCa``, ``dU_dCp`` (m/s per
+    unit coefficient), ``dU_dKb_hat`` (m/s per N·mm/rad of K̂_b), ``dU_dstiffness_nm`` (m/s per
+    N·m/rad of K̃_b), ``dU_dR`` (m/s per Ω).  NaN marks a rollout that diverged."""
+    value, gm, _ = batch_reward_and_grad(model, gaits, options, **kw)
+    return _sensitivity_dict(value, gm, model.aspect_ratio)

@@ -1,0 +1,165 @@
+"""The paper's study protocol in one place: Table I, the fixed design, the headline numbers.
+
+"Effects of Design and Hydrodynamic Parameters on Optimized Swimming for Simulated,
+Fish-inspired Robots", Sec. III and Table I:
+
+* the control parameters of the 36 cases — NoA ∈ {2, 4, 6}, stiffness H/M/L (K̂b of Table I),
+  hydrodynamic model HM-1…HM-4 ((C_a, C_p) of Table I) — and their order;
+* the fixed design and resistive coefficients (AR, C_f, C_d; the :class:`Model` defaults);
+* the numbers the paper reports that we compare against (:data:`PAPER`);
+* one parser for HM and stiffness labels and one case name, used by :func:`make_model`, the
+  sweep, the CLI and the report;
+* :func:`make_model`, which builds a physics :class:`~mubot_jax.physics.model.Model` from these
+  control parameters.
+
+The orders below are part of the sweep's reproducibility: the PRNG stream of a case is derived from
+its position in (:data:`STIFFNESS_ORDER` × :data:`HM_ORDER`), so they must never be reordered.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any, Mapping
+
+from ..physics.model import (
+    COIL_RESISTANCE,
+    PAPER_AR,
+    PAPER_CD,
+    PAPER_CF,
+    SEGMENT_DEPTH,
+    Model,
+    stiffness_from_normalized,
+    validate,
+)
+
+#: Table I normalised stiffness K̂b presets, N·mm/rad (converted to K̃b by Eq. 13).
+STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
+#: Table I hydrodynamic models: (C_a, C_p).
+HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
+    "HM-1": (0.0, 0.0),
+    "HM-2": (1.0, 0.0),
+    "HM-3": (1.0, 0.5),
+    "HM-4": (1.0, 1.0),
+}
+#: The study's orders (do not reorder: the sweep's PRNG keys depend on them).
+STIFFNESS_ORDER = tuple(STIFFNESS_PRESETS_NMM)  # ("H", "M", "L")
+HM_ORDER = tuple(HYDRO_PRESETS)  # ("HM-1", …, "HM-4")
+NOA_ORDER = (2, 4, 6)
+
+#: What the paper reports (Sec. III–IV) and we compare against.
+PAPER = {
+    "fastest": {"noa": 6, "hm": "HM-4", "stiffness": "H", "speed_cm_s": 13.3, "speed_BL_s": 0.60},
+    "slowest": {"noa": 2, "hm": "HM-2", "stiffness": "H", "speed_cm_s": 4.32, "speed_BL_s": 0.37},
+    "wavelength_cm": 12.0,
+    "waves_per_segment": 0.25,
+    "balancing": {"HM-1": "drag", "HM-2": "drag (primary), added mass (secondary)",
+                  "HM-3": "pressure (caudal fin; primary)", "HM-4": "pressure (caudal fin; primary)"},
+}
+
+__all__ = [
+    "COIL_RESISTANCE", "HM_ORDER", "HYDRO_PRESETS", "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF",
+    "STIFFNESS_ORDER", "STIFFNESS_PRESETS_NMM", "case_label", "case_model", "case_name", "make_model",
+    "parse_hm", "parse_stiffness",
+]
+
+
+def parse_hm(text) -> str:
+    """``3``, ``"3"``, ``"hm-3"`` or ``"HM-3"`` → ``"HM-3"``; ``ValueError`` for anything else."""
+    key = str(text).strip().upper()
+    key = key if key.startswith("HM-") else "HM-" + key
+    if key not in HYDRO_PRESETS:
+        raise ValueError(f"hm must be one of 1-4 or {', '.join(HYDRO_PRESETS)}, got {text!r}")
+    return key
+
+
+def parse_stiffness(text) -> str | float:
+    """``"H"``, ``"M"``, ``"L"`` (any case) → the preset label; a number → K̂b in N·mm/rad (float ≥ 0).
+
+    ``ValueError`` for anything else."""
+    if isinstance(text, str):
+        key = text.strip().upper()
+        if key in STIFFNESS_PRESETS_NMM:
+            return key
+    try:
+        value = float(text)
+    except (TypeError, ValueError):
+        raise ValueError(f"stiffness must be H, M, L or a number (K̂b, N·mm/rad), got {text!r}") from None
+    if not math.isfinite(value) or value < 0:
+        raise ValueError(f"stiffness must be a finite number >= 0 (K̂b, N·mm/rad), got {text!r}")
+    return value
+
+
+def case_name(noa: int, stiffness: str, hm: str) -> str:
+    """File-safe name of a Table I case, e.g. ``noa6_H_HM-4`` (the sweep's ``cases/*.json``)."""
+    return f"noa{noa}_{stiffness}_{hm}"
+
+
+def case_label(name: str) -> str:
+    """``noa6_H_HM-4`` → ``6/HM-4/H`` (NoA/HM/stiffness, as tables print it)."""
+    noa, st, hm = name[3:].split("_")
+    return f"{noa}/{hm}/{st}"
+
+
+def make_model(
+    noa: int,
+    stiffness: str | float = "H",
+    hm: str | int | None = "HM-4",
+    *,
+    ca: float | None = None,
+    cp: float | None = None,
+    ar: float = PAPER_AR,
+    cf: float = PAPER_CF,
+    cd: float = PAPER_CD,
+    **overrides: Any,
+) -> Model:
+    """Build a :class:`Model` from the paper's control parameters.
+
+    Args:
+      noa: number of actuators NoA (any integer ≥ 1).
+      stiffness: a Table I preset ``"H"``, ``"M"``, ``"L"`` or the normalised stiffness K̂_b in
+        N·mm/rad (Eq. 13); stored on the model as K̃_b = K̂_b·AR⁴ in N·m/rad (``model.stiffness``).
+      hm: ``"HM-1"`` … ``"HM-4"`` or 1…4 (Table I), or ``None`` to give ``ca`` and ``cp`` explicitly.
+      ca, cp: override the preset's C_a / C_p.
+      ar: segment aspect ratio AR = l/h; the depth h stays at 13.7 mm, the length becomes AR·h.
+      cf, cd: resistive coefficients (Eq. 7).
+      overrides: any other :class:`Model` field (e.g. ``resistance=8.0``, ``fin_length=0.035``).
+
+    Raises:
+      ValueError: unknown preset or invalid value (naming the field).
+    """
+    stiffness = parse_stiffness(stiffness)
+    k_hat = STIFFNESS_PRESETS_NMM[stiffness] if isinstance(stiffness, str) else stiffness
+    if hm is not None:
+        ca0, cp0 = HYDRO_PRESETS[parse_hm(hm)]
+    else:
+        if ca is None or cp is None:
+            raise ValueError("with hm=None both ca and cp must be given")
+        ca0, cp0 = ca, cp
+    ca = ca0 if ca is None else ca
+    cp = cp0 if cp is None else cp
+    if not (isinstance(ar, (int, float)) and math.isfinite(ar) and ar > 0):
+        raise ValueError(f"ar must be a finite number > 0, got {ar!r}")
+    depth = overrides.pop("segment_depth", SEGMENT_DEPTH)
+    fields = dict(
+        noa=noa,
+        segment_length=ar * depth,
+        segment_depth=depth,
+        fin_depth=depth,
+        ca=float(ca),
+        cp=float(cp),
+        cf=float(cf),
+        cd=float(cd),
+        stiffness=stiffness_from_normalized(k_hat, ar),
+    )
+    unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}
+    if unknown:
+        raise ValueError(f"unknown model field(s): {', '.join(sorted(unknown))}")
+    fields.update(overrides)
+    return validate(Model(**fields))
+
+
+def case_model(noa: int, stiffness: str, hm: str, *, ar: float = PAPER_AR, cf: float = PAPER_CF,
+               cd: float = PAPER_CD, resistance: float = COIL_RESISTANCE) -> Model:
+    """The model of one Table I case (the sweep's and the calibration's)."""
+    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=ar, cf=cf, cd=cd, resistance=resistance)

@@ -1,0 +1,107 @@
+"""The package is layered (docs/architecture.md): cli → commands → study → optimise → physics → xla.
+Every import of a package module must point to the same layer or one below it, the module graph
+must have no cycle, EPHE must not know the simulator, and no module may use another module's
+private names.  Checked on the source (imports inside functions included)."""
+
+from __future__ import annotations
+
+import ast
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1] / "mubot_jax"
+LAYERS = ["xla", "physics", "optimise", "study", "commands", "cli"]  # bottom to top
+
+
+def _module_name(path: Path) -> str:
+    rel = path.relative_to(ROOT.parent).with_suffix("")
+    parts = list(rel.parts)
+    if parts[-1] == "__init__":
+        parts = parts[:-1]
+    return ".".join(parts)
+
+
+def _imports(path: Path):
+    """(imported module, names, line) for every import of a mubot_jax module in ``path``."""
+    name = _module_name(path)
+    package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
+    tree = ast.parse(path.read_text())
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = package.split(".")
+                base = base[: len(base) - (node.level - 1)]
+                target = ".".join(base + ([node.module] if node.module else []))
+            else:
+                target = node.module or ""
+            if target.split(".")[0] != "mubot_jax":
+                continue
+            names = [a.name for a in node.names]
+            # "from . import x" imports submodules
+            for n in names:
+                sub = f"{target}.{n}"
+                if (ROOT.parent / (sub.replace(".", "/") + ".py")).exists() or (ROOT.parent / sub.replace(".", "/")).is_dir():
+                    yield sub, [], node.lineno
+                    break
+            else:
+                yield target, names, node.lineno
+        elif isinstance(node, ast.Import):
+            for a in node.names:
+                if a.name.split(".")[0] == "mubot_jax":
+                    yield a.name, [], node.lineno
+
+
+def _layer(module: str) -> int:
+    parts = module.split(".")
+    if len(parts) == 1:
+        return -1  # the package root (re-exports only)
+    return LAYERS.index(parts[1])
+
+
+MODULES = sorted(p for p in ROOT.rglob("*.py"))
+
+
+def test_every_module_is_in_a_layer():
+    for p in MODULES:
+        name = _module_name(p)
+        if name != "mubot_jax":
+            _layer(name)  # ValueError if a module sits outside the layers
+
+
+@pytest.mark.parametrize("path", MODULES, ids=lambda p: _module_name(p))
+def test_imports_point_down_and_use_public_names(path):
+    me = _module_name(path)
+    for target, names, line in _imports(path):
+        if me == "mubot_jax":
+            continue  # the root re-exports the public API of the layers
+        assert target != "mubot_jax", f"{me}:{line} imports the package root (import the layer module instead)"
+        assert _layer(target) <= _layer(me), f"{me}:{line} imports {target}, a layer above it"
+        if target.split(".")[:2] != me.split(".")[:2] or target == me:
+            private = [n for n in names if n.startswith("_") and n != "__version__"]
+            assert not private, f"{me}:{line} uses private names {private} of {target}"
+    if me == "mubot_jax.optimise.ephe":
+        assert not [t for t, _, _ in _imports(path) if ".physics" in t], "EPHE must not import the simulator"
+
+
+def test_no_import_cycle():
+    graph = {_module_name(p): {t for t, _, _ in _imports(p)} for p in MODULES}
+    graph.pop("mubot_jax", None)
+    for deps in graph.values():
+        deps.discard("mubot_jax")
+    state = {}
+
+    def visit(m, stack):
+        state[m] = "open"
+        for d in graph.get(m, ()):
+            if d not in graph:
+                continue
+            if state.get(d) == "open":
+                raise AssertionError("import cycle: " + " → ".join(stack + [m, d]))
+            if d not in state:
+                visit(d, stack + [m])
+        state[m] = "done"
+
+    for m in graph:
+        if m not in state:
+            visit(m, [])
