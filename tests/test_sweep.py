@@ -13,6 +13,7 @@ import pytest
 
 from mubot_jax.cli import main
 from mubot_jax.physics.diagnostics import MECHANISMS
+from mubot_jax.study.report import SCORECARD_HEADING
 
 
 @pytest.fixture(scope="module")
@@ -118,7 +119,8 @@ def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically
     """tests/data/sweep_format1 was written by the code before the layered-package move (float32,
     as the CLI runs): a folder interrupted after 1 of 2 updates, and the same sweep finished.  The
     current code must accept the old folder, resume it to byte-identical checkpoints, case records
-    and CSV (the case order and PRNG keys are unchanged), and report the same summary.md."""
+    and CSV (the case order and PRNG keys are unchanged), and report the same summary.md up to the
+    claims scorecard (a section added after the reference was written, the last of summary.md)."""
     out = tmp_path / "resumed"
     shutil.copytree(FORMAT1 / "unfinished", out)
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
@@ -126,8 +128,10 @@ def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically
                          capture_output=True, text=True, env=env, timeout=600)
     assert run.returncode == 0, run.stderr
     ref = FORMAT1 / "finished"
-    for rel in ["settings.json", "results.csv", "summary.md", "cases/noa2_H_HM-3.json", "cases/noa2_H_HM-4.json"]:
+    for rel in ["settings.json", "results.csv", "cases/noa2_H_HM-3.json", "cases/noa2_H_HM-4.json"]:
         assert (out / rel).read_bytes() == (ref / rel).read_bytes(), rel
+    above, heading, _ = (out / "summary.md").read_text().partition("\n" + SCORECARD_HEADING + "\n")
+    assert heading and above == (ref / "summary.md").read_text(), "summary.md above the scorecard changed"
     a, b = np.load(out / "checkpoints" / "noa2.npz"), np.load(ref / "checkpoints" / "noa2.npz")
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:

@@ -74,6 +74,7 @@ def settings_from_args(args):
 
 def run(args) -> int:
     from ..study.report import write_report
+    from ..study.scorecard import markdown_table
     from ..study.sweep import run_sweep
 
     settings = settings_from_args(args)
@@ -83,5 +84,6 @@ def run(args) -> int:
     if not res["complete"]:
         print(f"sweep stopped after {res['rollouts']} rollouts; rerun the same command to continue")
         return 3
-    write_report(args.out)
+    res = write_report(args.out)
+    print("\n".join(["Claims scorecard (docs/scorecard.md):", *markdown_table(res["scorecard"])]))
     return 0

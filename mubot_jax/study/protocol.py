@@ -6,7 +6,8 @@ Fish-inspired Robots", Sec. III and Table I:
 * the control parameters of the 36 cases — NoA ∈ {2, 4, 6}, stiffness H/M/L (K̂b of Table I),
   hydrodynamic model HM-1…HM-4 ((C_a, C_p) of Table I) — and their order;
 * the fixed design and resistive coefficients (AR, C_f, C_d; the :class:`Model` defaults);
-* the numbers the paper reports that we compare against (:data:`PAPER`);
+* the numbers the paper reports that we compare against (:data:`PAPER`), including the eight
+  conclusions the claims scorecard grades (``PAPER["claims"]``, :mod:`mubot_jax.study.scorecard`);
 * one parser for HM and stiffness labels and one case name, used by :func:`make_model`, the
   sweep, the CLI and the report;
 * :func:`make_model`, which builds a physics :class:`~mubot_jax.physics.model.Model` from these
@@ -55,6 +56,42 @@ PAPER = {
     "waves_per_segment": 0.25,
     "balancing": {"HM-1": "drag", "HM-2": "drag (primary), added mass (secondary)",
                   "HM-3": "pressure (caudal fin; primary)", "HM-4": "pressure (caudal fin; primary)"},
+    # Sec. III-B: the mechanism that balances friction in steady swimming (primary), and those the
+    # paper names as secondary contributors; names as in physics.diagnostics.MECHANISMS.
+    "balancing_primary": {"HM-1": "drag", "HM-2": "drag", "HM-3": "pressure", "HM-4": "pressure"},
+    "balancing_secondary": {"HM-1": (), "HM-2": ("added_mass",), "HM-3": ("drag", "added_mass"),
+                            "HM-4": ("drag", "added_mass")},
+    # Sec. III-B, Fig. 7: the one group whose caudal-fin drag thrust is not negligible.
+    "fin_drag_exception": {"noa": 2, "hm": "HM-1"},
+    # Sec. III-B, Fig. 6(d)-(f): tail added-mass torque ≈ spring torque "except the low spring stiffness cases".
+    "tail_torque_exception_stiffness": "L",
+    # Sec. III-B, Video S1: the model whose caudal-fin kinematics differ categorically (no added mass).
+    "fin_kinematics_distinct_hm": "HM-1",
+}
+
+#: The eight conclusions the claims scorecard grades (docs/scorecard.md): where the paper states
+#: each, and a one-line statement of it (its numbers read from the entries above).
+PAPER["claims"] = {
+    "C1": {"section": "Sec. III-A; abstract",
+           "statement": f"optimised wavelength ≈ {PAPER['wavelength_cm']:g} cm "
+                        f"(≈ {PAPER['waves_per_segment']:g} waves/segment) whatever NoA, HM and stiffness"},
+    "C2": {"section": "Sec. III-A, IV; abstract",
+           "statement": "speed in cm/s rises with NoA, speed in BL/s falls with NoA, for every HM and stiffness"},
+    "C3": {"section": "Sec. IV",
+           "statement": "fastest NoA {noa}/{hm}/{stiffness} {speed_cm_s:g} cm/s; ".format(**PAPER["fastest"])
+                        + "slowest NoA {noa}/{hm}/{stiffness} {speed_cm_s:g} cm/s".format(**PAPER["slowest"])},
+    "C4": {"section": "Sec. III-B; abstract",
+           "statement": "friction balanced by drag (HM-1), drag + added mass (HM-2), "
+                        "caudal-fin pressure primary (HM-3, HM-4)"},
+    "C5": {"section": "Sec. III-B, IV",
+           "statement": "body drag gives thrust; caudal-fin drag negligible except NoA {noa} {hm}"
+                        .format(**PAPER["fin_drag_exception"])},
+    "C6": {"section": "Sec. III-B, IV; abstract",
+           "statement": "tail added-mass torque ≈ spring torque except low stiffness; drag torque negligible"},
+    "C7": {"section": "Sec. IV", "statement": "speed depends only weakly on stiffness"},
+    "C8": {"section": "Sec. III-B, Video S1",
+           "statement": f"{PAPER['fin_kinematics_distinct_hm']}'s caudal-fin kinematics categorically different "
+                        "from the models with added mass"},
 }
 
 __all__ = [

@@ -1,4 +1,5 @@
-"""Figures (paper Figs. 4–7) and ``summary.md`` from a sweep's results folder — no simulation.
+"""Figures (paper Figs. 4–7, the claims scorecard), ``summary.md`` and ``scorecard.json`` from a
+sweep's results folder — no simulation.
 
 Figures are drawn on :class:`matplotlib.figure.Figure` objects with their own Agg canvas
 (:func:`mubot_jax.study.io.save_figure`): the user's pyplot state and backend are never touched."""
@@ -12,10 +13,13 @@ from pathlib import Path
 import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
-from .io import atomic_write_bytes, save_figure
+from .io import atomic_write_bytes, atomic_write_json, save_figure
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER
+from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
 
 MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "o", "HM-4": "o"}
+#: The heading of summary.md's last section (everything above it predates the scorecard).
+SCORECARD_HEADING = "## Claims scorecard"
 
 
 def load_cases(out) -> list:
@@ -59,8 +63,39 @@ def _figure(nrows, ncols, figsize):
     return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
-def write_figures(out, cases) -> list:
-    """Draw Figs. 4–7 and the learning curves of ``cases`` into ``out/figures``; returns the names."""
+#: Row colours of the scorecard figure, by verdict.
+VERDICT_COLOURS = {"reproduced": "#9fd89f", "partly": "#f6d98b", "not": "#f2a0a0", "n/a": "#d9d9d9"}
+
+
+def scorecard_figure(card):
+    """The claims scorecard (docs/scorecard.md) as a figure: one row per claim, coloured by its
+    verdict, with the paper's statement above the measured one."""
+    import textwrap
+
+    from matplotlib.patches import Rectangle
+
+    claims = list(card["claims"].items())
+    fig, axs = _figure(1, 1, (13, 0.85 * len(claims) + 0.8))
+    ax = axs[0, 0]
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, len(claims))
+    ax.axis("off")
+    for i, (cid, c) in enumerate(claims):
+        y = len(claims) - 1 - i  # C1 on top
+        ax.add_patch(Rectangle((0, y + 0.04), 1, 0.92, color=VERDICT_COLOURS.get(c["verdict"], "#ffffff"), lw=0))
+        ax.text(0.005, y + 0.5, cid, fontsize=11, weight="bold", va="center")
+        ax.text(0.045, y + 0.72, textwrap.shorten(f"paper ({c['section']}): {c['paper']}", 150), fontsize=8,
+                va="center")
+        ax.text(0.045, y + 0.32, textwrap.fill("this sweep: " + sweep_text(c), 190), fontsize=7.5, va="center")
+        ax.text(0.995, y + 0.5, verdict_text(c), fontsize=9, weight="bold", va="center", ha="right")
+    fig.suptitle(f"Claims scorecard: {card['line']} (rules: docs/scorecard.md)")
+    return fig
+
+
+def write_figures(out, cases, card=None) -> list:
+    """Draw Figs. 4–7, the learning curves and the claims scorecard of ``cases`` into
+    ``out/figures``; returns the names.  ``card``: the :func:`~mubot_jax.study.scorecard.scorecard`
+    of ``cases`` when the caller has it."""
     out = Path(out)
     figdir = out / "figures"
     figdir.mkdir(parents=True, exist_ok=True)
@@ -143,6 +178,9 @@ def write_figures(out, cases) -> list:
         axs[0, j].set_xlabel("update")
         axs[0, j].set_ylabel("cm/s")
     save_figure(fig, figdir / "learning_curves.png"); written.append("learning_curves.png")
+
+    fig = scorecard_figure(scorecard(cases) if card is None else card)
+    save_figure(fig, figdir / "scorecard.png"); written.append("scorecard.png")
     return written
 
 
@@ -150,7 +188,11 @@ def _fmt(x, nd=3):
     return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
-def summary_markdown(out, cases) -> str:
+def summary_markdown(out, cases, card=None) -> str:
+    """``summary.md`` of a results folder: settings, headline numbers beside the paper's, the
+    balancing mechanisms, all cases, and last the claims scorecard (``card``, computed from
+    ``cases`` when not given).  The scorecard is the last section so that the sections above it
+    read as they did before it existed."""
     out = Path(out)
     try:
         settings = json.loads((out / "settings.json").read_text())["settings"]
@@ -212,16 +254,25 @@ def summary_markdown(out, cases) -> str:
                      + " | ".join(_fmt(_v(th.get(m)) * 1e3) for m in MECHANISMS) + " |")
     lines += ["", "Figures: `figures/fig4_speed.png`, `fig5_wavelength.png`, `fig6_thrust_torque.png`, "
               "`fig7_drag_distribution.png`, `learning_curves.png`.", ""]
+    card = scorecard(cases) if card is None else card
+    lines += [SCORECARD_HEADING, "",
+              "The paper's conclusions C1–C8, measured on this sweep and graded by the rules of "
+              "docs/scorecard.md (also in `scorecard.json` and `figures/scorecard.png`).", ""]
+    lines += markdown_table(card) + [""]
     return "\n".join(lines)
 
 
 def write_report(out) -> dict:
-    """Redraw figures and ``summary.md`` of results folder ``out`` from its case JSONs."""
+    """Redraw figures, ``summary.md`` and ``scorecard.json`` of results folder ``out`` from its case
+    JSONs; returns the number of cases, the figure names, the paths written and the scorecard."""
     out = Path(out)
     if not out.is_dir():
         raise FileNotFoundError(f"results folder {out} does not exist")
     cases = load_cases(out)
-    figs = write_figures(out, cases)
-    md = summary_markdown(out, cases)
+    card = scorecard(cases)
+    figs = write_figures(out, cases, card)
+    md = summary_markdown(out, cases, card)
     atomic_write_bytes(out / "summary.md", md.encode())
-    return {"cases": len(cases), "figures": figs, "summary": str(out / "summary.md")}
+    atomic_write_json(out / "scorecard.json", card)
+    return {"cases": len(cases), "figures": figs, "summary": str(out / "summary.md"),
+            "scorecard_json": str(out / "scorecard.json"), "scorecard": card}
