@@ -58,7 +58,7 @@ def variations(base: SweepSettings) -> dict:
     }
 
 
-def _slug(name: str) -> str:
+def slug(name: str) -> str:
     """Folder name of a variant: 'f <= 2.0 Hz' -> 'f_le_2.0_Hz'."""
     s = "".join(c if c.isalnum() or c in ".-" else "_" for c in name.replace("<=", "le"))
     while "__" in s:
@@ -197,7 +197,7 @@ def sensitivity_study(base: SweepSettings, out, *, progress: bool = True, only=N
     for name, s in variations(base).items():
         if only is not None and name not in only:
             continue
-        folder = out / _slug(name)
+        folder = out / slug(name)
         run_sweep(s, folder, progress=progress)
         write_report(folder)
         r = summarize_sweep(folder)

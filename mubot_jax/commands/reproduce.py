@@ -1,0 +1,35 @@
+"""``mubot-jax reproduce``: the reproduction study — the claims scorecard under the default model and
+under each alternative reading of the paper, every variant with the voltage cap refitted on the
+paper's fastest case (docs/reproduction.md)."""
+
+from __future__ import annotations
+
+
+def register(subparsers):
+    from ..study.reproduction import VARIANTS
+
+    p = subparsers.add_parser(
+        "reproduce",
+        help="the paper's claims under each model decision (cap refitted per variant; several full sweeps)",
+        description="For each variant (" + "; ".join(f"{k}: {label}" for k, (label, _) in VARIANTS.items())
+        + "): fit the voltage cap on NoA 6/HM-4/H to the paper's 13.3 cm/s, run the 36-case sweep, report "
+        "and score it. Writes reproduction.md and reproduction.json; every run is a resumable sweep folder, "
+        "so rerunning continues. Each variant costs a few full sweeps.",
+    )
+    p.add_argument("--out", default="results/reproduction", help="output folder (default results/reproduction)")
+    p.add_argument("--only", default=None, help=f"comma list of variants to run (default all: {','.join(VARIANTS)})")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.set_defaults(func=run)
+
+
+def run(args) -> int:
+    from ..study.reproduction import run_reproduction
+
+    only = None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
+    command = "mubot-jax reproduce" + ("" if args.out == "results/reproduction" else f" --out {args.out}")
+    rows = run_reproduction(out=args.out, only=only, progress=not args.no_progress, command=command)
+    for key, row in rows.items():
+        card = row.get("scorecard")
+        print(f"{key}: e_max {row['fit']['amplitude_max_V']} V; " + (card["line"] if card else "no cap fitted"))
+    print(f"wrote {args.out}/reproduction.md and reproduction.json")
+    return 0
