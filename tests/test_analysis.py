@@ -36,6 +36,35 @@ def test_travelling_wave_of_known_lag_gives_its_wavelength():
     assert math.isnan(analysis.wave_lag([0.3]))
 
 
+def test_midline_fit_of_a_known_travelling_wave_gives_its_wavelength():
+    """y(s, t) = A(s) cos(2π(f t − s/λ)) on points along a body that swims along u at speed U,
+    seen in the world (rotated, translated, a constant lateral offset of the COM): the midline fit
+    returns λ exactly — with a growing amplitude envelope, phases that cross the 0/1 seam (λ shorter
+    than the body, down to twice the largest point spacing, the sampling limit), a head-ward wave
+    (λ < 0) and a wave longer than the body."""
+    f, U, heading = 1.7, 0.05, 0.8
+    t = np.arange(0, 3 / f, 1e-3)
+    arc = np.array([0.0, 0.0274, 0.0548, 0.0822, 0.1096, 0.1396])  # NoA 3: head tip, joints, fin tip
+    u = np.array([math.cos(heading), math.sin(heading)])
+    n = np.array([-u[1], u[0]])
+    origin = np.array([0.3, -0.1])
+    for lam in (0.12, 0.062, -0.2, 0.8):
+        env = 0.004 + 0.05 * (arc / arc[-1]) ** 2  # fish-like: small at the head, large at the tail
+        lateral = env * np.cos(2 * np.pi * (f * t[:, None] - arc / lam))  # (T, K)
+        along = U * t[:, None] - arc  # the head tip leads
+        points = origin + along[..., None] * u + (lateral + 0.01)[..., None] * n
+        com = origin + (U * t[:, None] - 0.06) * u + 0.01 * n  # lateral offset: the fit removes it
+        wl, amps, phases = analysis.midline_wave(t, points, com, u, arc, f)
+        assert wl == pytest.approx(lam, rel=1e-9)
+        np.testing.assert_allclose(amps, env, rtol=1e-9)
+        np.testing.assert_allclose(np.diff(phases), np.diff(arc) / lam, atol=1e-9)  # unwrapped
+    # a standing wave: no phase slope, an unbounded wavelength
+    still = 0.02 * np.cos(2 * np.pi * f * t[:, None]) * np.ones_like(arc)
+    points = origin + (U * t[:, None] - arc)[..., None] * u + still[..., None] * n
+    com = origin + U * t[:, None] * u
+    assert abs(1 / analysis.midline_wave(t, points, com, u, arc, f)[0]) < 1e-9
+
+
 def test_window_is_half_open():
     """[T − window, T): for samples over whole periods each phase is counted once."""
     opts = mj.SimOptions(dt=4e-3, duration=6.0, window=2.0, save_every=10)

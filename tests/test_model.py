@@ -6,6 +6,7 @@ import math
 import subprocess
 import sys
 
+import jax
 import numpy as np
 import pytest
 
@@ -27,6 +28,51 @@ def test_table_one_presets_and_eq13():
     assert m.stiffness == pytest.approx(0.05 * 3.0**4 * 1e-3)
     assert (mj.make_model(2, "H", "HM-1").ca, mj.make_model(2, "H", "hm-4").cp) == (0.0, 1.0)
     assert (mj.make_model(2, "H", None, ca=0.3, cp=0.7).ca, mj.make_model(2, "H", "4", cp=0.2).cp) == (0.3, 0.2)
+
+
+def test_stiffness_scale_readings_of_eq13():
+    """The readings of Eq. 13 for Table I's K̂b: K̃b = K̂b·AR⁴ (default), K̂b·AR², K̂b; K̂b is
+    recovered by the same reading; the regime parameter k_T·e_max/(R·K̃b) is 0.34 rad at the
+    fitted cap for H with AR⁴ (docs/model.md §1.1)."""
+    from mubot_jax.study.protocol import (DEFAULT_STIFFNESS_SCALE, STIFFNESS_SCALES, normalized_stiffness_nmm,
+                                          static_joint_amplitude_rad)
+
+    assert DEFAULT_STIFFNESS_SCALE == "ar4" and set(STIFFNESS_SCALES) == {"ar4", "ar2", "literal"}
+    for scale, factor in (("ar4", 16.0), ("ar2", 4.0), ("literal", 1.0), ("AR2", 4.0)):
+        for key, k_hat in (("H", 1.0 / 16), ("L", 0.5 / 16)):
+            m = mj.make_model(2, key, "HM-4", stiffness_scale=scale)
+            assert math.isclose(m.stiffness, k_hat * factor * 1e-3, rel_tol=1e-12)
+            assert math.isclose(normalized_stiffness_nmm(m, scale), k_hat, rel_tol=1e-12)
+    m = mj.make_model(2, 0.05, "HM-2", ar=3.0, stiffness_scale="ar2")
+    assert m.stiffness == pytest.approx(0.05 * 3.0**2 * 1e-3)
+    assert mj.make_model(2, "H").stiffness == mj.make_model(2, "H", stiffness_scale="ar4").stiffness  # default
+    assert static_joint_amplitude_rad(mj.make_model(2, "H"), 2.68) == pytest.approx(0.3377, abs=1e-4)
+    assert static_joint_amplitude_rad(mj.make_model(2, "L", stiffness_scale="literal"), 2.68) == pytest.approx(
+        0.3377 * 32, rel=1e-4)
+    with pytest.raises(ValueError, match="stiffness_scale"):
+        mj.make_model(2, "H", stiffness_scale="ar3")
+
+
+def test_pressure_planes_option():
+    """A static Model field with three values; the default is the trailing edge; it sets which
+    AMV planes of which links carry the pressure, and models that differ in it do not stack."""
+    from mubot_jax.physics.model import DEFAULT_PRESSURE_PLANES, PRESSURE_PLANES
+
+    assert DEFAULT_PRESSURE_PLANES == "trailing_edge" and mj.make_model(3).pressure_planes == DEFAULT_PRESSURE_PLANES
+    expected = {  # (anterior, posterior) per link, head … fin (NoA 3: 5 links)
+        "every_plane": ((1, 1, 1, 1, 1), (1, 1, 1, 1, 1)),
+        "no_nose": ((0, 1, 1, 1, 1), (1, 1, 1, 1, 1)),
+        "trailing_edge": ((0, 0, 0, 0, 0), (0, 0, 0, 0, 1)),
+    }
+    for planes in PRESSURE_PLANES:
+        lc = link_constants(mj.make_model(3, "H", "HM-4", pressure_planes=planes))
+        assert (lc.pressure_anterior, lc.pressure_posterior) == expected[planes]
+    with pytest.raises(ValueError, match="pressure_planes"):
+        mj.make_model(2, pressure_planes="nose")
+    with pytest.raises(ValueError, match="pressure_planes"):
+        mj.stack_models([mj.make_model(2), mj.make_model(2, pressure_planes="every_plane")])
+    leaves = jax.tree_util.tree_leaves(mj.make_model(2))
+    assert all(not isinstance(x, str) for x in leaves)  # static: not a traced leaf
 
 
 def test_geometry_and_added_mass():

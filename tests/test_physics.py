@@ -17,7 +17,8 @@ import pytest
 
 import mubot_jax as mj
 from mubot_jax.physics import dynamics, hydro
-from mubot_jax.physics.model import joint_stiffnesses, link_constants
+from mubot_jax.physics.diagnostics import diagnose_state
+from mubot_jax.physics.model import PRESSURE_PLANES, joint_stiffnesses, link_constants
 from mubot_jax.physics.rollout import link_frames
 
 NOA = 2
@@ -89,7 +90,8 @@ def lagrangian_accelerations(model, gait, t, q, qd):
     omega, u, v = link_vel(q, qd)
     wrenches = []
     for i in range(len(links.length)):
-        fp = hydro.pressure_force(links.pressure[i], links.length[i], omega[i], v[i])
+        fp = hydro.pressure_force(links.pressure[i], links.length[i], omega[i], v[i],
+                                  links.pressure_anterior[i], links.pressure_posterior[i])
         ff = hydro.friction_force(links.friction[i], u[i])
         td, fd = hydro.drag(links.drag[i], links.length[i], links.quad_s[i], links.quad_w[i], omega[i], v[i])
         wrenches.append((td, fp + ff, fd))
@@ -109,11 +111,11 @@ def lagrangian_accelerations(model, gait, t, q, qd):
     return jnp.linalg.solve(mass, rhs)
 
 
-@pytest.mark.parametrize("hm", ["HM-1", "HM-3"])
-def test_articulated_body_matches_lagrangian(hm):
+@pytest.mark.parametrize("hm, planes", [("HM-1", "trailing_edge"), ("HM-3", "trailing_edge"), ("HM-3", "every_plane")])
+def test_articulated_body_matches_lagrangian(hm, planes):
     """The O(n) ABA (with added mass in the inertia) solves the same equations as Lagrange's."""
     rng = np.random.default_rng(1)
-    model = mj.make_model(3, "M", hm)
+    model = mj.make_model(3, "M", hm, pressure_planes=planes)
     gait = mj.make_gait(rng.uniform(1, 5, 3), rng.uniform(0, 1, 3), 1.7)
     for _ in range(3):
         q = jnp.asarray(np.concatenate([rng.normal(0, 0.05, 2), rng.uniform(-3, 3, 1), rng.normal(0, 0.5, 4)]))
@@ -176,10 +178,12 @@ def test_reactive_only_conserves_energy_and_impulse():
     assert float(jnp.max(jnp.abs(d.momentum_body))) > 1e-2 * scale
 
 
-def test_energy_budget_closes():
+@pytest.mark.parametrize("planes", PRESSURE_PLANES)
+def test_energy_budget_closes(planes):
     """All mechanisms on: ΔE_mech = ∫ (actuator + pressure + friction + drag power) dt, and the
-    electrical power splits into Joule loss and mechanical power (Eq. 1)."""
-    model = mj.make_model(NOA, "H", "HM-3")
+    electrical power splits into Joule loss and mechanical power (Eq. 1) — for every placement of
+    the pressure term, so the diagnostics report the pressure wrench the dynamics applied."""
+    model = mj.make_model(NOA, "H", "HM-3", pressure_planes=planes)
     traj = mj.simulate(model, drive(), options=FAST)
     d = mj.diagnose(model, drive(), traj)
     t = np.asarray(traj.t)
@@ -187,13 +191,13 @@ def test_energy_budget_closes():
     work = np.concatenate([[0.0], np.cumsum(0.5 * (power[1:] + power[:-1]) * np.diff(t))])
     e = np.asarray(d.mechanical_energy)
     gross = np.cumsum(np.abs(power))[-1] * FAST.dt
+    # the pressure does work in every option (so leaving it out of the budget would not close it)
+    assert np.max(np.abs(np.asarray(d.fluid_power["pressure"]))) * (t[-1] - t[0]) > 1e-3 * gross
     err = np.max(np.abs(e - e[0] - work)) / gross
     print(f"energy budget residual / gross work: {err:.2e}")
     assert err < 1e-4
     # the added-mass power is exactly what the fluid KE takes, P_add = −dT_f/dt, pointwise
     # (dT_f/dt by jvp along the equations of motion at states of the swim)
-    from mubot_jax.physics.diagnostics import diagnose_state
-
     params = dynamics.step_params(model, drive())
     for i in (50, 700, 1900):
         q, qd, ti = traj.q[i], traj.qd[i], traj.t[i]
@@ -201,6 +205,109 @@ def test_energy_budget_closes():
         _, dtf = jax.jvp(lambda a, b: diagnose_state(model, drive(), params, ti, a, b).kinetic_fluid, (q, qd), (qd, qdd))
         np.testing.assert_allclose(d.fluid_power["added_mass"][i], -dtf, rtol=1e-10)
     np.testing.assert_allclose(d.electrical_power, d.joule_power + d.actuator_power, rtol=1e-10, atol=1e-15)
+
+
+# ---- where the boundary pressure acts (Eq. 5; docs/model.md §3.2.1) ------------------------------
+
+#: (anterior, posterior) plane of each link that carries Eq. 5's pressure, written out per option
+#: (head first, fin last) — independent of mubot_jax.physics.model.pressure_plane_weights.
+PLANES_ON = {
+    "every_plane": lambda n: [(1, 1)] * n,
+    "no_nose": lambda n: [(0, 1)] + [(1, 1)] * (n - 1),
+    "trailing_edge": lambda n: [(0, 0)] * (n - 1) + [(0, 1)],
+}
+
+
+def plane_kinematics(model, q, qd):
+    """World kinematics of the chain's polyline, independent of the dynamics' velocity recursion:
+    vertices P_k (head tip, joints, fin tip) and their velocities by jvp, each link's unit axis e_i
+    (tail-ward) and normal n_i = ẑ × e_i.  Returns (P, Ṗ, e, n) as (K, 2), (K, 2), (n, 2), (n, 2)."""
+    links = link_constants(model)
+
+    def poly(q):
+        (px, py, _, _), tip = link_frames(links, tuple(q[i] for i in range(q.shape[0])))
+        return jnp.stack([jnp.stack(px + (tip[0],)), jnp.stack(py + (tip[1],))], -1)
+
+    p, pd = jax.jvp(poly, (q,), (qd,))
+    p, pd = np.asarray(p), np.asarray(pd)
+    e = np.diff(p, axis=0)
+    e /= np.linalg.norm(e, axis=1, keepdims=True)
+    return p, pd, e, np.stack([-e[:, 1], e[:, 0]], -1)
+
+
+def expected_pressure(model, planes, q, qd):
+    """Eq. 5's C_p term on each link from the world velocities of its two planes, on the planes
+    ``planes`` selects: ½C_p m̄ (a·(Ṗ_i·n_i)² − b·(Ṗ_{i+1}·n_i)²) e_i as world vectors (n, 2)."""
+    _, pd, e, n = plane_kinematics(model, q, qd)
+    mbar = float(model.ca) * math.pi / 4 * float(model.segment_depth) ** 2 * float(model.fluid_density)  # Eq. 6
+    coef = 0.5 * float(model.cp) * mbar
+    out = []
+    for i, (a, b) in enumerate(PLANES_ON[planes](model.n_links)):
+        w0, wl = pd[i] @ n[i], pd[i + 1] @ n[i]
+        out.append(coef * (a * w0**2 - b * wl**2) * e[i])
+    return np.array(out)
+
+
+def random_states(rng, model, k, straight=False):
+    for _ in range(k):
+        phi = np.zeros(model.n_joints) if straight else rng.normal(0, 0.5, model.n_joints)
+        q = jnp.asarray(np.concatenate([rng.normal(0, 0.05, 2), rng.uniform(-3, 3, 1), phi]))
+        qd = jnp.asarray(np.concatenate([rng.normal(0, 0.1, 2), rng.normal(0, 3, model.n_joints + 1)]))
+        yield q, qd
+
+
+@pytest.mark.parametrize("planes", PRESSURE_PLANES)
+def test_pressure_acts_on_the_selected_planes(planes):
+    """Each option puts Eq. 5's pressure on exactly its planes, with Eq. 5's sign: the pressure
+    wrench the dynamics apply (as the diagnostics report it) equals the term rebuilt from the
+    world velocities of the planes, link by link, at random states (C_p = 1 and ½).  A sign error,
+    a term on the wrong plane (w(0) for w(L)) or on the wrong link fails it."""
+    rng = np.random.default_rng(7)
+    for hm in ("HM-4", "HM-3"):
+        model = mj.make_model(3, "M", hm, pressure_planes=planes)
+        params = dynamics.step_params(model, drive(3))
+        for q, qd in random_states(rng, model, 3):
+            d = diagnose_state(model, drive(3), params, 0.1, q, qd)
+            ref = expected_pressure(model, planes, q, qd)
+            scale = np.max(np.abs(expected_pressure(model, "every_plane", q, qd)))
+            assert scale > 1e-6
+            np.testing.assert_allclose(np.asarray(d.force_world["pressure"]), ref, rtol=0, atol=1e-12 * scale)
+            w = np.asarray(d.wrench["pressure"])
+            assert np.all(w[:, 0] == 0) and np.all(w[:, 2] == 0)  # along the axis, through it: no torque
+            if planes == "trailing_edge":  # only the fin, a head-ward thrust along its axis
+                assert np.all(w[:-1] == 0) and w[-1, 1] < 0
+
+
+def test_interior_planes_cancel_on_a_straight_chain_only():
+    """The derivation of docs/model.md §3.2.1: on a straight chain the interior planes of
+    neighbouring links cancel exactly (every_plane = nose + trailing edge; no_nose = trailing_edge
+    in total), and on a bent one they leave, at each joint j, the residual
+    R_j = ½C_p m̄ [w_j(0)² e_j − w_{j−1}(L)² e_{j−1}] ≈ ½C_p m̄ φ_j (−2u'w' e + w'² n)."""
+    rng = np.random.default_rng(11)
+    model = mj.make_model(3, "H", "HM-4")
+    coef = link_constants(model).pressure[0]  # ½C_p m̄
+    for q, qd in random_states(rng, model, 3, straight=True):
+        _, pd, e, n = plane_kinematics(model, q, qd)
+        tot = {p: expected_pressure(model, p, q, qd).sum(0) for p in PRESSURE_PLANES}
+        scale = np.max(np.abs(tot["every_plane"]))
+        nose, tail = coef * (pd[0] @ n[0]) ** 2 * e[0], -coef * (pd[-1] @ n[-1]) ** 2 * e[-1]
+        np.testing.assert_allclose(tot["every_plane"], nose + tail, atol=1e-12 * scale)
+        np.testing.assert_allclose(tot["no_nose"], tot["trailing_edge"], atol=1e-12 * scale)
+    for q, qd in random_states(rng, model, 3):
+        p, pd, e, n = plane_kinematics(model, q, qd)
+        diff = expected_pressure(model, "no_nose", q, qd).sum(0) - expected_pressure(model, "trailing_edge", q, qd).sum(0)
+        resid = sum(coef * ((pd[j] @ n[j]) ** 2 * e[j] - (pd[j] @ n[j - 1]) ** 2 * e[j - 1]) for j in range(1, model.n_links))
+        np.testing.assert_allclose(diff, resid, atol=1e-12 * np.max(np.abs(resid)))
+        assert np.linalg.norm(resid) > 1e-3 * np.linalg.norm(expected_pressure(model, "trailing_edge", q, qd).sum(0))
+    # first order in the joint angle, with (u', w') the joint velocity in the parent's frame
+    for phi in (1e-2, 1e-3):
+        q = jnp.asarray([0.0, 0.0, 0.4, 0.0, phi, 0.0, 0.0])
+        qd = jnp.asarray([0.05, -0.02, 1.0, 2.0, -1.5, 0.7, 1.1])
+        p, pd, e, n = plane_kinematics(model, q, qd)
+        u1, w1 = pd[2] @ e[1], pd[2] @ n[1]
+        r = coef * ((pd[2] @ n[2]) ** 2 * e[2] - (pd[2] @ n[1]) ** 2 * e[1])
+        lin = coef * phi * (-2 * u1 * w1 * e[1] + w1**2 * n[1])
+        assert np.linalg.norm(r - lin) < 3 * phi * np.linalg.norm(lin)  # O(φ²) remainder
 
 
 # ---- symmetries and limits -----------------------------------------------------------------------

@@ -1,6 +1,7 @@
 """End-to-end quick sweep via the CLI, resume after an interruption, refusal of a mismatched folder."""
 
 import csv
+import dataclasses
 import json
 import os
 import shutil
@@ -13,6 +14,7 @@ import pytest
 
 from mubot_jax.cli import main
 from mubot_jax.physics.diagnostics import MECHANISMS
+from mubot_jax.study.protocol import DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE
 
 
 @pytest.fixture(scope="module")
@@ -48,8 +50,17 @@ def test_quick_sweep_files_and_fields(quick_dir):
         assert a["tail_torque_rms_Nm"]["spring"] > 0
     s = d["summary"]
     assert s["balancing_mechanism"] in ("added_mass", "pressure", "drag")
+    # the model options and the regime parameter k_T·e_max/(R·K̃b) of the case
+    case = d["case"]
+    assert case["pressure_planes"] == DEFAULT_PRESSURE_PLANES and case["stiffness_scale"] == DEFAULT_STIFFNESS_SCALE
+    assert case["stiffness_nm_per_rad"] == pytest.approx(1.0e-3) and case["k_hat_nmm"] == pytest.approx(1 / 16)
+    assert case["static_joint_amplitude_rad"] == pytest.approx(1.26e-3 * cfg["amplitude_max"] / (10.0 * 1.0e-3))
+    assert "wavelength_midline_m" in s and "wavelength_midline_m" in d["repeats"][0]["analysis"]
     rows = list(csv.DictReader((quick_dir / "results.csv").open()))
     assert len(rows) == 4 and {r["hm"] for r in rows} == {"HM-3", "HM-4"}
+    for r in rows:
+        assert float(r["static_joint_amplitude_rad"]) == pytest.approx(case["static_joint_amplitude_rad"], rel=1e-5)
+        assert "wavelength_midline_cm" in r
     # summary.md names this sweep's fastest and slowest case with their speeds, beside the paper's
     cases = [json.loads(f.read_text()) for f in files]
     speeds = [c["summary"]["speed_cm_s"] for c in cases]
@@ -84,6 +95,31 @@ def test_mismatched_folder_refused(quick_dir, capsys):
     assert (quick_dir / "settings.json").read_bytes() == before
 
 
+def test_model_options_are_settings(quick_dir, capsys):
+    """--pressure-planes and --stiffness-scale default to the API's constants, reach every case's
+    model, and a folder made with other values is refused, naming them."""
+    from mubot_jax.cli import build_parser
+    from mubot_jax.commands.sweep import settings_from_args
+    from mubot_jax.study.sweep import SweepSettings, settings_case_model
+
+    base = ["sweep", "--quick", "--out", str(quick_dir)]
+    d = settings_from_args(build_parser().parse_args(base))
+    assert (d.pressure_planes, d.stiffness_scale) == (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE)
+    assert (SweepSettings().pressure_planes, SweepSettings().stiffness_scale) == (d.pressure_planes, d.stiffness_scale)
+    s = settings_from_args(build_parser().parse_args(base + ["--pressure-planes", "no_nose", "--stiffness-scale", "ar2"]))
+    m = settings_case_model(s, 2, "L", "HM-4")
+    assert m.pressure_planes == "no_nose" and m.stiffness == pytest.approx(0.5 / 16 * 2.0**2 * 1e-3)
+    assert settings_case_model(dataclasses.replace(s, stiffness_scale="literal"), 2, "L", "HM-4").stiffness == \
+        pytest.approx(0.5 / 16 * 1e-3)
+    for flag, value in (("--pressure-planes", "every_plane"), ("--stiffness-scale", "literal")):
+        assert main(base + ["--no-progress", flag, value]) == 2
+        err = capsys.readouterr().err
+        assert "different settings" in err and flag[2:].replace("-", "_") in err
+    with pytest.raises(SystemExit) as exc:  # argparse refuses an unknown value
+        main(base + ["--pressure-planes", "nose"])
+    assert exc.value.code == 2 and "invalid choice" in capsys.readouterr().err
+
+
 def test_bad_arguments_exit_2(tmp_path, capsys):
     assert main(["sweep", "--quick", "--hm", "7", "--out", str(tmp_path / "x")]) == 2
     assert main(["sweep", "--quick", "--elite", "9", "--out", str(tmp_path / "y")]) == 2
@@ -114,20 +150,63 @@ FORMAT1_ARGS = ["sweep", "--noa", "2", "--stiffness", "H", "--hm", "3,4", "--rep
                 "--rollouts", "4", "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress"]
 
 
+def _superset(new, old, where="") -> None:
+    """Every field of ``old`` is in ``new`` with exactly the same value (new may have more)."""
+    if isinstance(old, dict):
+        assert isinstance(new, dict), where
+        for k, v in old.items():
+            assert k in new, f"{where}/{k} missing"
+            _superset(new[k], v, f"{where}/{k}")
+    elif isinstance(old, list):
+        assert isinstance(new, list) and len(new) == len(old), where
+        for i, (a, b) in enumerate(zip(new, old)):
+            _superset(a, b, f"{where}[{i}]")
+    else:
+        assert new == old and type(new) is type(old), f"{where}: {new!r} != {old!r}"
+
+
 def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically(tmp_path):
     """tests/data/sweep_format1 was written by the code before the layered-package move (float32,
-    as the CLI runs): a folder interrupted after 1 of 2 updates, and the same sweep finished.  The
-    current code must accept the old folder, resume it to byte-identical checkpoints, case records
-    and CSV (the case order and PRNG keys are unchanged), and report the same summary.md."""
+    as the CLI runs): a folder interrupted after 1 of 2 updates, and the same sweep finished.  Its
+    settings.json predates the model options, so it was made with pressure_planes=every_plane and
+    stiffness_scale=ar4.  With the default pressure placement (trailing_edge, another model) the
+    folder is refused, naming the option; with --pressure-planes every_plane (the old model) it is
+    accepted and resumed to bit-identical checkpoints (PRNG stream, EPHE states: the case order,
+    keys and physics are unchanged), case records whose every old field keeps its exact value (the
+    new records are a superset), a CSV whose every old column keeps its exact text, and the same
+    summary.md; settings.json is left as it was."""
     out = tmp_path / "resumed"
     shutil.copytree(FORMAT1 / "unfinished", out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
-    run = subprocess.run([sys.executable, "-m", "mubot_jax.cli", *FORMAT1_ARGS, "--out", str(out)],
-                         capture_output=True, text=True, env=env, timeout=600)
+
+    def sweep(*extra):
+        return subprocess.run([sys.executable, "-m", "mubot_jax.cli", *FORMAT1_ARGS, *extra, "--out", str(out)],
+                              capture_output=True, text=True, env=env, timeout=600)
+
+    assert DEFAULT_PRESSURE_PLANES != "every_plane"  # otherwise the refusal below would be an acceptance
+    refused = sweep()
+    assert refused.returncode == 2, refused.stderr
+    assert "pressure_planes" in refused.stderr and "pressure_planes=every_plane" in refused.stderr
+    assert len(refused.stderr.strip().splitlines()) == 1
+    assert {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()} == before  # untouched
+
+    run = sweep("--pressure-planes", "every_plane", "--stiffness-scale", "ar4")
     assert run.returncode == 0, run.stderr
     ref = FORMAT1 / "finished"
-    for rel in ["settings.json", "results.csv", "summary.md", "cases/noa2_H_HM-3.json", "cases/noa2_H_HM-4.json"]:
+    for rel in ["settings.json", "summary.md"]:
         assert (out / rel).read_bytes() == (ref / rel).read_bytes(), rel
+    for rel in ["cases/noa2_H_HM-3.json", "cases/noa2_H_HM-4.json"]:
+        new, old = json.loads((out / rel).read_text()), json.loads((ref / rel).read_text())
+        _superset(new, old, rel)
+        assert new["case"]["pressure_planes"] == "every_plane" and new["settings"]["pressure_planes"] == "every_plane"
+    new_rows = list(csv.DictReader((out / "results.csv").open()))
+    old_rows = list(csv.DictReader((ref / "results.csv").open()))
+    assert len(new_rows) == len(old_rows)
+    old_cols = list(old_rows[0])
+    assert list(new_rows[0])[: len(old_cols)] == old_cols  # new columns only at the end
+    for a, b in zip(new_rows, old_rows):
+        assert {k: a[k] for k in old_cols} == b
     a, b = np.load(out / "checkpoints" / "noa2.npz"), np.load(ref / "checkpoints" / "noa2.npz")
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:

@@ -46,6 +46,15 @@ def register(subparsers):
     p.add_argument("--seed", type=int, help=f"PRNG seed (default {d.seed})")
     p.add_argument("--resistance", type=float,
                    help=f"coil resistance R, ohm (default {show(d.resistance)}, docs/calibration.md)")
+    from ..study.protocol import PRESSURE_PLANES, STIFFNESS_SCALES
+
+    p.add_argument("--pressure-planes", choices=PRESSURE_PLANES,
+                   help="AMV planes that carry the boundary pressure of Eq. 5: trailing_edge (Lighthill's end term "
+                   "on the caudal fin), no_nose (all but the head's anterior plane), every_plane (Eq. 5 on every "
+                   f"plane, the model before this option; docs/model.md §3.2.1) (default {d.pressure_planes})")
+    p.add_argument("--stiffness-scale", choices=tuple(STIFFNESS_SCALES),
+                   help="reading of Eq. 13 that turns Table I's K̂b into the joint stiffness K̃b: ar4 (K̂b·AR⁴, as "
+                   f"written), ar2 (K̂b·AR²), literal (K̃b = K̂b); docs/model.md §1.1 (default {d.stiffness_scale})")
     add_bounds_args(p)
     p.add_argument("--out", default="results/sweep", help="results folder (default results/sweep)")
     p.add_argument("--quick", action="store_true",
@@ -60,7 +69,7 @@ def settings_from_args(args):
 
     fields = {}
     for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "seed",
-                 "resistance"):
+                 "resistance", "pressure_planes", "stiffness_scale"):
         v = getattr(args, name, None)
         if v is not None:
             fields[name] = v

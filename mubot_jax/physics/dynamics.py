@@ -108,11 +108,15 @@ def link_velocities(links: LinkConstants, qd_base_body, phi, phid) -> LinkKinema
 
 
 def fluid_wrenches(links: LinkConstants, kin: LinkKinematics):
-    """Pressure (Eq. 5, C_p), friction and drag (Eq. 7) wrenches per link, each (τ, f_e, f_n)."""
+    """Pressure (Eq. 5, C_p), friction and drag (Eq. 7) wrenches per link, each (τ, f_e, f_n).
+
+    The pressure acts on the AMV planes ``Model.pressure_planes`` selects (static weights in
+    ``links``); a link with neither plane gets an exact zero."""
     pressure, friction, drag = [], [], []
     for i in range(len(kin.omega)):
         w, u, v = kin.omega[i], kin.u[i], kin.v[i]
-        f_p = hydro.pressure_force(links.pressure[i], links.length[i], w, v)
+        f_p = hydro.pressure_force(links.pressure[i], links.length[i], w, v,  # Eq. 5, on the selected planes
+                                   links.pressure_anterior[i], links.pressure_posterior[i])
         f_f = hydro.friction_force(links.friction[i], u)
         t_d, f_d = hydro.drag(links.drag[i], links.length[i], links.quad_s[i], links.quad_w[i], w, v)
         pressure.append((0.0, f_p, 0.0))

@@ -10,7 +10,8 @@ Wrenches are (τ_p, f_e, f_n): torque about p (about ẑ) and force components a
   (Kirchhoff) terms appear in the bias force of :mod:`mubot_jax.physics.dynamics`, so the acceleration
   terms of Eq. 5 are implicit in the solve — never lagged.  :func:`added_mass_wrench` rebuilds the
   wrench for diagnostics.
-* Boundary pressure (C_p, Eq. 5): along e only, through the axis, hence no torque about p.
+* Boundary pressure (C_p, Eq. 5): along e only, through the axis, hence no torque about p; on the
+  AMV planes that ``Model.pressure_planes`` selects (docs/model.md §3.2.1).
 * Friction (C_f, Eq. 7): along e.
 * Drag (C_d, Eq. 7): along n, integrated over s by 4-point Gauss–Legendre quadrature (the default,
   ``Model.n_quad = 4``) or exactly (``n_quad = 0``); on optimised gaits the two rewards differ by at
@@ -24,17 +25,31 @@ from __future__ import annotations
 import jax.numpy as jnp
 
 
-def pressure_force(coef, length, omega, v):
-    """Boundary pressure force along e, Eq. 5 first row's C_p term.
+def pressure_force(coef, length, omega, v, anterior=1.0, posterior=1.0):
+    """Boundary pressure force along e, Eq. 5 first row's C_p term, on the planes that carry it.
 
-    f_e = C_p · ½ m̄ (w(0)² − w(L)²),  ``coef`` = ½ C_p m̄ (kg/m).
+    f_e = C_p · ½ m̄ (a·w(0)² − b·w(L)²),  ``coef`` = ½ C_p m̄ (kg/m),   (Eq. 5)
 
-    With e pointing to the tail, a posterior end that sweeps faster than the anterior one
-    (w(L)² > w(0)²) gives f_e < 0: a forward (head-ward) thrust.  This is the mechanism that
-    makes the caudal fin the main thruster in HM-3/HM-4 (Sec. III-B).
+    with a = ``anterior`` and b = ``posterior`` the weights of the link's two AMV planes (static
+    numbers, 0 or 1: ``Model.pressure_planes``, docs/model.md §3.2.1; a zero weight drops the term
+    from the graph).  a = b = 1 is Eq. 5 as written.
+
+    With e pointing to the tail, the posterior plane's term −½C_p m̄ w(L)² is a forward (head-ward)
+    thrust and the anterior plane's +½C_p m̄ w(0)² a drag.  On the caudal fin's trailing edge the
+    posterior term is Lighthill's end term, the thrust the paper finds dominant in HM-3/HM-4
+    (Sec. III-B).
     """
+    if anterior == 0 and posterior == 0:
+        return 0.0  # neither plane of this link carries pressure
     w_l = v + length * omega
-    return coef * (v * v - w_l * w_l)
+    return coef * (_weighted(anterior, v * v) - _weighted(posterior, w_l * w_l))
+
+
+def _weighted(weight, x):
+    """weight · x for a static weight; 0 and 1 are exact without a multiply."""
+    if weight == 0:
+        return 0.0
+    return x if weight == 1 else weight * x
 
 
 def friction_force(coef, u):

@@ -15,8 +15,8 @@ Link numbering (see ``docs/model.md``)::
     joint j, j=1..NoA+1, connects link j-1 (anterior) to link j (posterior).
     joints 1..NoA are actuated (Eq. 1) with a parallel spring; joint NoA+1 (fin) is a passive spring.
 
-A :class:`Model` is an immutable pytree: ``noa`` and ``n_quad`` are static (they set array shapes
-and the unrolled link loop); every other field is a differentiable leaf, so ``jax.grad`` w.r.t.
+A :class:`Model` is an immutable pytree: ``noa``, ``n_quad`` and ``pressure_planes`` are static
+(they set array shapes, the unrolled link loop and which terms it holds); every other field is a differentiable leaf, so ``jax.grad`` w.r.t.
 ``ca``, ``cp``, ``stiffness`` or ``resistance`` works and models can be vmapped over a grid.
 """
 
@@ -48,6 +48,14 @@ PAPER_AR = 2.0  # segment aspect ratio AR = l/h
 PAPER_CF = 0.06  # friction coefficient C_f (Eq. 7)
 PAPER_CD = 2.25  # drag coefficient C_d (Eq. 7)
 
+# --- Where the boundary pressure of Eq. 5 acts (docs/model.md §3.2.1) --------------------------
+#: ``Model.pressure_planes``: which AMV planes carry Eq. 5's C_p term.  ``"every_plane"``: both planes
+#: of every link, as Eq. 5 is written (the head's anterior, nose, plane included); ``"no_nose"``: every
+#: plane but the head's anterior one; ``"trailing_edge"``: only the chain's last plane, the caudal
+#: fin's trailing edge — Lighthill's end term, what slender-body theory gives for the chain.
+PRESSURE_PLANES = ("trailing_edge", "no_nose", "every_plane")
+DEFAULT_PRESSURE_PLANES = "trailing_edge"
+
 def _static(**kw: Any) -> Any:
     return dataclasses.field(metadata={"static": True}, **kw)
 
@@ -61,6 +69,8 @@ class Model:
       noa: number of actuators NoA ≥ 1 (static).  The chain has NoA+2 links, NoA+1 joints.
       n_quad: Gauss–Legendre points for the drag integral of Eq. 7 on each link (static; default
         4); 0 integrates it exactly (docs/model.md §3.3).
+      pressure_planes: which AMV planes carry the boundary pressure of Eq. 5 (static; one of
+        :data:`PRESSURE_PLANES`, default :data:`DEFAULT_PRESSURE_PLANES`; docs/model.md §3.2.1).
       segment_length: l, m (head, body and peduncle segments).  AR = l / segment_depth.
       segment_depth: h, m (vertical extent of the elliptic cross-section; sets m̄ by Eq. 6).
       segment_width: m (horizontal extent of the elliptic cross-section).
@@ -82,6 +92,7 @@ class Model:
 
     noa: int = _static()
     n_quad: int = _static(default=4)
+    pressure_planes: str = _static(default=DEFAULT_PRESSURE_PLANES)
     segment_length: Any = PAPER_AR * SEGMENT_DEPTH
     segment_depth: Any = SEGMENT_DEPTH
     segment_width: Any = SEGMENT_WIDTH
@@ -118,7 +129,8 @@ class Model:
 
     @property
     def normalized_stiffness_nmm(self) -> Any:
-        """K̂_b = K̃_b / AR⁴ in N·mm/rad (Eq. 13, Table I units)."""
+        """K̂_b = K̃_b / AR⁴ in N·mm/rad (Eq. 13 as written, Table I units).  The study's other
+        readings of Eq. 13: :func:`mubot_jax.study.protocol.normalized_stiffness_nmm`."""
         return self.stiffness * 1e3 / self.aspect_ratio**4
 
     @property
@@ -155,6 +167,8 @@ def validate(model: Model) -> Model:
         raise ValueError(f"noa must be an integer >= 1, got {model.noa!r}")
     if not isinstance(model.n_quad, (int, np.integer)) or model.n_quad < 0:
         raise ValueError(f"n_quad must be an integer >= 0 (0 = exact drag integral), got {model.n_quad!r}")
+    if model.pressure_planes not in PRESSURE_PLANES:
+        raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {model.pressure_planes!r}")
     for name in _POSITIVE + _NONNEGATIVE:
         value = getattr(model, name)
         if isinstance(value, jax.core.Tracer):
@@ -169,9 +183,19 @@ def validate(model: Model) -> Model:
     return model
 
 
-def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float) -> float:
-    """K̃_b (N·m/rad) from K̂_b (N·mm/rad) by Eq. 13: K̃_b = K̂_b · AR⁴."""
-    return normalized_nmm * aspect_ratio**4 * 1e-3
+def pressure_plane_weights(pressure_planes: str, n_links: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
+    """Weights (anterior, posterior) of Eq. 5's pressure on each link's two AMV planes, 0 or 1.
+
+    Returns two tuples of length ``n_links`` (head … fin); see :data:`PRESSURE_PLANES`.  Static
+    Python numbers: they decide which terms the hot step holds, never a traced branch.
+    """
+    if pressure_planes not in PRESSURE_PLANES:
+        raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {pressure_planes!r}")
+    if pressure_planes == "every_plane":
+        return (1.0,) * n_links, (1.0,) * n_links
+    if pressure_planes == "no_nose":
+        return (0.0,) + (1.0,) * (n_links - 1), (1.0,) * n_links
+    return (0.0,) * n_links, (0.0,) * (n_links - 1) + (1.0,)  # trailing_edge
 
 
 # ---- per-link constants used by the dynamics ---------------------------------------------------
@@ -181,7 +205,8 @@ def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float) -> flo
 @dataclasses.dataclass(frozen=True)
 class LinkConstants:
     """Per-link scalars derived from a :class:`Model`; tuples of length NoA+2 (Python tuples of
-    scalars so that the hot step never indexes a stacked array).  A pytree: every field is data.
+    scalars so that the hot step never indexes a stacked array).  A pytree: every field is data
+    but the pressure-plane weights, which are static (they select terms, docs/model.md §3.2.1).
 
     All quantities are in the link frame at the link's anterior point p (see docs/model.md):
       length: L (m).
@@ -193,6 +218,8 @@ class LinkConstants:
       added_w, added_wy: m̄ L³/3, m̄ L²/2: the other entries of the added-mass matrix M_a.
       mbar: m̄ = C_a π h²ρ_f/4 (kg/m, Eq. 6).
       pressure: ½ C_p m̄ (kg/m), coefficient of the boundary pressure force (Eq. 5).
+      pressure_anterior, pressure_posterior: static weights (0 or 1) of that force on the link's
+        anterior and posterior AMV plane (:func:`pressure_plane_weights`, ``Model.pressure_planes``).
       friction: ½ ρ_f C_f P L (kg/m), coefficient of |u|u (Eq. 7).
       drag: ½ ρ_f C_d h (kg/m²), coefficient of ∫|w|w ds (Eq. 7).
       quad_s: Gauss–Legendre abscissae along the link, s ∈ (0, L) (m).
@@ -211,6 +238,8 @@ class LinkConstants:
     added_wy: tuple
     mbar: tuple
     pressure: tuple
+    pressure_anterior: tuple = _static()
+    pressure_posterior: tuple = _static()
     friction: tuple
     drag: tuple
     quad_s: tuple
@@ -259,7 +288,9 @@ def link_constants(model: Model) -> LinkConstants:
     seg = link(model.segment_length, model.segment_depth, model.segment_width, False)
     fin = link(model.fin_length, model.fin_depth, model.fin_thickness, True)
     links = [seg] * (model.noa + 1) + [fin]
-    return LinkConstants(**{k: tuple(d[k] for d in links) for k in seg})
+    anterior, posterior = pressure_plane_weights(model.pressure_planes, len(links))
+    return LinkConstants(**{k: tuple(d[k] for d in links) for k in seg},
+                         pressure_anterior=anterior, pressure_posterior=posterior)
 
 
 def ellipse_perimeter(a, b):
@@ -277,7 +308,8 @@ def joint_stiffnesses(model: Model) -> tuple:
 
 
 def stack_models(models) -> Model:
-    """Stack models that share NoA and n_quad into one model with length-B leaves.
+    """Stack models that share NoA, n_quad and pressure_planes (the static fields) into one model
+    with length-B leaves.
 
     The result feeds :func:`mubot_jax.physics.rollout.batch_rewards` (one model per rollout), e.g. every
     case × repeat × rollout of one NoA in the sweep.  A field equal in every model stays a scalar
@@ -288,9 +320,9 @@ def stack_models(models) -> Model:
     models = list(models)
     if not models:
         raise ValueError("stack_models needs at least one model")
-    static = {(m.noa, m.n_quad) for m in models}
+    static = {(m.noa, m.n_quad, m.pressure_planes) for m in models}
     if len(static) != 1:
-        raise ValueError(f"models to stack must share noa and n_quad, got {sorted(static)}")
+        raise ValueError(f"models to stack must share noa, n_quad and pressure_planes, got {sorted(static)}")
 
     def stack(*xs):
         arrays = [np.asarray(x, dtype=float) for x in xs]

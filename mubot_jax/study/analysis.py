@@ -7,11 +7,17 @@ gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md �
 * swimming direction u: the circular mean of the head heading ψ over the window (as the reward).
 * speed: COM displacement over the window projected on u, divided by the window length (m/s);
   the sweep reports the exact reward from :func:`~mubot_jax.physics.rollout.batch_rewards` beside it.
-* wavelength: each joint angle φ_j(t) is fitted over the window by least squares with
-  a + b·cos(2πft) + c·sin(2πft); its phase θ_j (cycles) is the lag of the fundamental.  The lag per
-  joint Δ = mean of the consecutive differences of θ wrapped into (−½, ½] (actuated joints
-  1..NoA; the passive fin joint is added only when NoA = 1).  Waves per segment = Δ; wavelength =
-  segment_length / Δ (positive for a tail-ward travelling wave).
+* wavelength (joint lags; Fig. 5's, docs/ephe.md §3): each joint angle φ_j(t) is fitted over the
+  window by least squares with a + b·cos(2πft) + c·sin(2πft); its phase θ_j (cycles) is the lag of
+  the fundamental.  The lag per joint Δ = mean of the consecutive differences of θ wrapped into
+  (−½, ½] (actuated joints 1..NoA; the passive fin joint is added only when NoA = 1).  Waves per
+  segment = Δ; wavelength = segment_length / Δ (positive for a tail-ward travelling wave).
+* midline wavelength (a travelling-wave fit of the midline): the lateral displacement y_k(t) of
+  each vertex of the chain's polyline (head tip, joints, fin tip; arc length s_k from the head
+  tip), normal to u and relative to the centre of mass, is fitted by its fundamental at the gait
+  frequency; the phases θ_k (cycles), unwrapped along s, are fitted by a line θ = θ_0 + s/λ
+  (least squares weighted by the amplitudes, so a vertex that barely moves, whose phase is
+  ill-defined, counts little); wavelength = λ = 1 / slope (positive for a tail-ward wave).
 * Ā: √2 × the standard deviation (the amplitude of a sinusoid) of each link midpoint's lateral
   displacement (normal to u, relative to the centre of mass) over the window, averaged over links;
   reported as Ā/l.  U/(lf) = U / (segment_length · f) with U the paper's reward when it is given
@@ -31,7 +37,7 @@ import numpy as np
 
 from ..physics.diagnostics import MECHANISMS, diagnose, link_geometry
 from ..physics.gait import Gait
-from ..physics.model import Model
+from ..physics.model import Model, link_constants
 from ..physics.rollout import SimOptions, simulate
 
 
@@ -69,6 +75,34 @@ def wave_lag(thetas) -> float:
     return float(np.mean(d))
 
 
+def midline_wave(t, points, com, direction, arc_length, frequency):
+    """Travelling-wave fit of the midline: ``(wavelength, amplitudes, phases)``.
+
+    ``points`` (T, K, 2): world positions of K points along the body at times ``t`` (T,), at arc
+    lengths ``arc_length`` (K,) from the head; ``com`` (T, 2) the centre of mass; ``direction`` (2,)
+    the unit swimming direction u.  Each point's lateral displacement (p − com)·n, n = ẑ × u, is
+    fitted by a + A cos(2π(f t − θ)) (:func:`fundamental_phase`); θ_k unwrapped along s is fitted by
+    θ = θ_0 + s/λ, weighted by A_k.  A wave y = A(s) cos(2π(f t − s/λ)) travelling tail-ward gives
+    λ > 0.  Unwrapping takes the phase step between neighbouring points to be under half a cycle, so
+    |λ| must exceed twice the largest point spacing (5.5 cm for segments, 6 cm at the fin).
+    Returns λ (m; NaN when the fitted slope is 0 or undefined), A_k (m) and the unwrapped θ_k (cycles).
+    """
+    points, com = np.asarray(points, float), np.asarray(com, float)
+    u = np.asarray(direction, float)
+    n = np.array([-u[1], u[0]])
+    arc = np.asarray(arc_length, float)
+    lateral = (points - com[:, None, :]) @ n  # (T, K)
+    fits = [fundamental_phase(t, lateral[:, k], frequency) for k in range(lateral.shape[1])]
+    amps = np.array([a for a, _ in fits])
+    phases = np.unwrap(2 * math.pi * np.array([th for _, th in fits])) / (2 * math.pi)
+    wavelength = float("nan")
+    if arc.size >= 2 and np.all(np.isfinite(phases)) and np.any(amps > 0):
+        slope = np.polyfit(arc, phases, 1, w=amps)[0]  # cycles per metre of arc length
+        if np.isfinite(slope) and slope != 0:
+            wavelength = float(1.0 / slope)
+    return wavelength, amps, phases
+
+
 def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None = None) -> dict:
     """Re-simulate ``gait`` on ``model`` and return the per-case numbers (see module doc).
 
@@ -104,6 +138,8 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
 
     # lateral amplitude of the link midpoints relative to the COM
     pts = np.asarray(link_geometry(model, traj))[win]  # (Tw, NoA+3, 2)
+    arc = np.concatenate([[0.0], np.cumsum([float(x) for x in link_constants(model).length])])
+    wavelength_midline, mid_amp, mid_phase = midline_wave(tw, pts, com[win], u, arc, freq)
     mids = 0.5 * (pts[:, 1:] + pts[:, :-1])
     lateral = (mids - com[win][:, None, :]) @ n
     amp_links = math.sqrt(2.0) * np.std(lateral, axis=0)
@@ -133,6 +169,10 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
         "wave_joints": [j + 1 for j in joints],
         "waves_per_segment": lag,
         "wavelength_m": wavelength,
+        "wavelength_midline_m": wavelength_midline,
+        "midline_arc_length_m": arc.tolist(),
+        "midline_amplitude_m": mid_amp.tolist(),
+        "midline_phase_cycles": mid_phase.tolist(),
         "link_lateral_amplitude_m": amp_links.tolist(),
         "A_bar_over_l": a_bar / seg,
         "U_over_lf": (speed if reward is None else reward) / (seg * freq),

@@ -24,17 +24,24 @@ from typing import Any, Mapping
 
 from ..physics.model import (
     COIL_RESISTANCE,
+    DEFAULT_PRESSURE_PLANES,
     PAPER_AR,
     PAPER_CD,
     PAPER_CF,
+    PRESSURE_PLANES,
     SEGMENT_DEPTH,
     Model,
-    stiffness_from_normalized,
     validate,
 )
 
 #: Table I normalised stiffness K̂b presets, N·mm/rad (converted to K̃b by Eq. 13).
 STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
+#: The readings of Eq. 13 (K̂b = K̃b/AR⁴) that turn Table I's K̂b into the joint stiffness K̃b, as
+#: the power of AR in K̃b = K̂b·AR^p (docs/model.md §1.1): ``"ar4"`` Eq. 13 as written (K̃b = 1.0,
+#: 0.75, 0.5 N·mm/rad at AR = 2), ``"ar2"`` K̃b = K̂b·AR², ``"literal"`` Table I's value used as the
+#: joint stiffness (K̃b = K̂b).
+STIFFNESS_SCALES: Mapping[str, int] = {"ar4": 4, "ar2": 2, "literal": 0}
+DEFAULT_STIFFNESS_SCALE = "ar4"
 #: Table I hydrodynamic models: (C_a, C_p).
 HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
     "HM-1": (0.0, 0.0),
@@ -58,9 +65,11 @@ PAPER = {
 }
 
 __all__ = [
-    "COIL_RESISTANCE", "HM_ORDER", "HYDRO_PRESETS", "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF",
-    "STIFFNESS_ORDER", "STIFFNESS_PRESETS_NMM", "case_label", "case_model", "case_name", "make_model",
-    "parse_hm", "parse_stiffness",
+    "COIL_RESISTANCE", "DEFAULT_PRESSURE_PLANES", "DEFAULT_STIFFNESS_SCALE", "HM_ORDER", "HYDRO_PRESETS",
+    "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF", "PRESSURE_PLANES", "STIFFNESS_ORDER",
+    "STIFFNESS_PRESETS_NMM", "STIFFNESS_SCALES", "case_label", "case_model", "case_name", "make_model",
+    "normalized_stiffness_nmm", "parse_hm", "parse_stiffness", "parse_stiffness_scale",
+    "static_joint_amplitude_rad", "stiffness_from_normalized",
 ]
 
 
@@ -90,6 +99,36 @@ def parse_stiffness(text) -> str | float:
     return value
 
 
+def parse_stiffness_scale(text) -> str:
+    """One of :data:`STIFFNESS_SCALES` (any case) → its name; ``ValueError`` for anything else."""
+    key = str(text).strip().lower()
+    if key not in STIFFNESS_SCALES:
+        raise ValueError(f"stiffness_scale must be one of {', '.join(STIFFNESS_SCALES)}, got {text!r}")
+    return key
+
+
+def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float,
+                              stiffness_scale: str = DEFAULT_STIFFNESS_SCALE) -> float:
+    """K̃_b (N·m/rad) from Table I's K̂_b (N·mm/rad): K̃_b = K̂_b · AR^p, p = 4, 2 or 0 for
+    ``"ar4"`` (Eq. 13 as written), ``"ar2"``, ``"literal"`` (docs/model.md §1.1)."""
+    return normalized_nmm * aspect_ratio ** STIFFNESS_SCALES[parse_stiffness_scale(stiffness_scale)] * 1e-3
+
+
+def normalized_stiffness_nmm(model: Model, stiffness_scale: str = DEFAULT_STIFFNESS_SCALE) -> float:
+    """Table I's K̂_b (N·mm/rad) of ``model`` under a reading of Eq. 13: K̃_b / AR^p (inverse of
+    :func:`stiffness_from_normalized`; ``"ar4"`` is ``model.normalized_stiffness_nmm``)."""
+    p = STIFFNESS_SCALES[parse_stiffness_scale(stiffness_scale)]
+    return model.normalized_stiffness_nmm if p == 4 else model.stiffness * 1e3 / model.aspect_ratio**p
+
+
+def static_joint_amplitude_rad(model: Model, amplitude_max: float) -> float:
+    """k_T·e_max / (R·K̃_b), rad: the joint angle at which a body spring balances the largest
+    actuator torque the voltage cap allows (Eq. 1 at zero joint rate, Eq. 11) — the regime
+    parameter of the stiffness study (docs/model.md §1.1).  Well below 1 rad the joints are
+    torque-limited (a softer spring buys amplitude); far above it the spring barely matters."""
+    return float(model.torque_constant * amplitude_max / (model.resistance * model.stiffness))
+
+
 def case_name(noa: int, stiffness: str, hm: str) -> str:
     """File-safe name of a Table I case, e.g. ``noa6_H_HM-4`` (the sweep's ``cases/*.json``)."""
     return f"noa{noa}_{stiffness}_{hm}"
@@ -111,6 +150,8 @@ def make_model(
     ar: float = PAPER_AR,
     cf: float = PAPER_CF,
     cd: float = PAPER_CD,
+    stiffness_scale: str = DEFAULT_STIFFNESS_SCALE,
+    pressure_planes: str = DEFAULT_PRESSURE_PLANES,
     **overrides: Any,
 ) -> Model:
     """Build a :class:`Model` from the paper's control parameters.
@@ -118,11 +159,19 @@ def make_model(
     Args:
       noa: number of actuators NoA (any integer ≥ 1).
       stiffness: a Table I preset ``"H"``, ``"M"``, ``"L"`` or the normalised stiffness K̂_b in
-        N·mm/rad (Eq. 13); stored on the model as K̃_b = K̂_b·AR⁴ in N·m/rad (``model.stiffness``).
+        N·mm/rad (Eq. 13); stored on the model as K̃_b in N·m/rad (``model.stiffness``), by the
+        reading of Eq. 13 that ``stiffness_scale`` names.
       hm: ``"HM-1"`` … ``"HM-4"`` or 1…4 (Table I), or ``None`` to give ``ca`` and ``cp`` explicitly.
       ca, cp: override the preset's C_a / C_p.
       ar: segment aspect ratio AR = l/h; the depth h stays at 13.7 mm, the length becomes AR·h.
       cf, cd: resistive coefficients (Eq. 7).
+      stiffness_scale: how Eq. 13 turns K̂_b into K̃_b, one of :data:`STIFFNESS_SCALES`:
+        ``"ar4"`` (default, Eq. 13 as written: K̃_b = K̂_b·AR⁴), ``"ar2"`` (K̂_b·AR²), ``"literal"``
+        (K̃_b = K̂_b); docs/model.md §1.1.
+      pressure_planes: where the boundary pressure of Eq. 5 acts, one of ``PRESSURE_PLANES``:
+        ``"trailing_edge"`` (default: the caudal fin's trailing edge only, Lighthill's end term),
+        ``"no_nose"`` (every AMV plane but the head's anterior one), ``"every_plane"`` (Eq. 5 on
+        both planes of every link, the model before this option); docs/model.md §3.2.1.
       overrides: any other :class:`Model` field (e.g. ``resistance=8.0``, ``fin_length=0.035``).
 
     Raises:
@@ -150,7 +199,8 @@ def make_model(
         cp=float(cp),
         cf=float(cf),
         cd=float(cd),
-        stiffness=stiffness_from_normalized(k_hat, ar),
+        stiffness=stiffness_from_normalized(k_hat, ar, stiffness_scale),
+        pressure_planes=pressure_planes,
     )
     unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}
     if unknown:
@@ -160,6 +210,9 @@ def make_model(
 
 
 def case_model(noa: int, stiffness: str, hm: str, *, ar: float = PAPER_AR, cf: float = PAPER_CF,
-               cd: float = PAPER_CD, resistance: float = COIL_RESISTANCE) -> Model:
+               cd: float = PAPER_CD, resistance: float = COIL_RESISTANCE,
+               stiffness_scale: str = DEFAULT_STIFFNESS_SCALE,
+               pressure_planes: str = DEFAULT_PRESSURE_PLANES) -> Model:
     """The model of one Table I case (the sweep's and the calibration's)."""
-    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=ar, cf=cf, cd=cd, resistance=resistance)
+    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=ar, cf=cf, cd=cd, resistance=resistance,
+                      stiffness_scale=stiffness_scale, pressure_planes=pressure_planes)

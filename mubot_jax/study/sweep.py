@@ -37,10 +37,15 @@ from ..physics.model import stack_models
 from ..physics.rollout import SimOptions, batch_rewards
 from .analysis import analyze
 from .io import atomic_write_bytes, atomic_write_json, write_csv
-from .protocol import (COIL_RESISTANCE, HM_ORDER, HYDRO_PRESETS, NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF,
-                       STIFFNESS_ORDER, case_model, case_name, parse_hm)
+from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, HYDRO_PRESETS,
+                       NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
+                       case_name, normalized_stiffness_nmm, parse_hm, parse_stiffness_scale,
+                       static_joint_amplitude_rad)
 
 FORMAT_VERSION = 1
+#: Settings added to format 1 after its first folders were written, with the value a folder whose
+#: settings.json lacks the key was made with (the model before the option existed).
+LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4"}
 _INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
 _UPDATE_TAG = 0x5A3D
 
@@ -73,6 +78,8 @@ class SweepSettings:
     frequency_max: float = ephe.FREQUENCY_MAX
     sigma_floor: float = ephe.SIGMA_FLOOR
     negative_rewards: str = "shift"
+    pressure_planes: str = DEFAULT_PRESSURE_PLANES
+    stiffness_scale: str = DEFAULT_STIFFNESS_SCALE
 
     def __post_init__(self):
         noa = tuple(int(n) for n in self.noa)
@@ -94,6 +101,9 @@ class SweepSettings:
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
         if not (isinstance(self.resistance, (int, float)) and math.isfinite(self.resistance) and self.resistance > 0):
             raise ValueError(f"resistance must be a finite number of ohms > 0, got {self.resistance!r}")
+        if self.pressure_planes not in PRESSURE_PLANES:
+            raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {self.pressure_planes!r}")
+        object.__setattr__(self, "stiffness_scale", parse_stiffness_scale(self.stiffness_scale))
         self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
         self.options()  # validates duration/window/dt
 
@@ -143,13 +153,21 @@ def check_settings(out: Path, settings: SweepSettings) -> dict:
         except (OSError, json.JSONDecodeError) as exc:
             raise SettingsMismatch(f"{path} is unreadable ({exc}); use another --out folder") from None
         old_settings = old.get("settings", {})
-        if old.get("hash") != d_hash or old_settings != d:
-            diff = sorted(k for k in set(d) | set(old_settings) if d.get(k) != old_settings.get(k))
-            raise SettingsMismatch(
-                f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}); "
-                "rerun with the same options or use another --out folder"
-            )
-        return d
+        if old.get("hash") == d_hash and old_settings == d:
+            return d
+        # a folder from before a setting existed was made with that setting's legacy value
+        missing = {k: v for k, v in LEGACY_SETTINGS.items() if k not in old_settings}
+        if missing and old.get("hash") == settings_hash(old_settings) and {**old_settings, **missing} == d:
+            return d
+        filled = {**old_settings, **missing}
+        diff = sorted(k for k in set(d) | set(filled) if d.get(k) != filled.get(k))
+        legacy = [f"{k}={missing[k]}" for k in diff if k in missing]
+        note = (f"; the folder predates {', '.join(k for k in diff if k in missing)}, so it was made with "
+                f"{', '.join(legacy)}" if legacy else "")
+        raise SettingsMismatch(
+            f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}{note}); "
+            "rerun with the same options or use another --out folder"
+        )
     elif out.exists() and any(out.iterdir()):
         raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
     atomic_write_json(path, {"hash": d_hash, "settings": d})
@@ -179,9 +197,11 @@ def _load_checkpoint(path: Path):
 
 
 def settings_case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
-    """The model of one case under ``settings`` (AR, C_f, C_d and R from the settings)."""
+    """The model of one case under ``settings`` (AR, C_f, C_d, R, the stiffness scale and the
+    pressure planes from the settings)."""
     return case_model(noa, stiffness, hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
-                      resistance=settings.resistance)
+                      resistance=settings.resistance, stiffness_scale=settings.stiffness_scale,
+                      pressure_planes=settings.pressure_planes)
 
 
 def _search_keys(settings: SweepSettings, noa: int):
@@ -313,6 +333,7 @@ def _finalize_group(settings, out, noa):
             "speed_cm_s_std": float(np.nanstd(speeds) * 100),
             "wavelength_m": ab.get("wavelength_m"),
             "waves_per_segment": ab.get("waves_per_segment"),
+            "wavelength_midline_m": ab.get("wavelength_midline_m"),
             "A_bar_over_l": ab.get("A_bar_over_l"),
             "U_over_lf": ab.get("U_over_lf"),
             "frequency_Hz": reps[best]["best_gait"]["frequency_Hz"],
@@ -322,10 +343,15 @@ def _finalize_group(settings, out, noa):
             "balancing_mechanism": _balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
         }
         ca, cp = HYDRO_PRESETS[h]
+        static_joint = static_joint_amplitude_rad(model, settings.amplitude_max)  # the regime parameter
         record = {
             "case": {"name": case_name(noa, s, h), "noa": noa, "stiffness": s, "hm": h, "ca": ca, "cp": cp,
-                     "k_hat_nmm": float(model.normalized_stiffness_nmm), "ar": settings.ar, "cf": settings.cf,
-                     "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl},
+                     "k_hat_nmm": float(normalized_stiffness_nmm(model, settings.stiffness_scale)),
+                     "ar": settings.ar, "cf": settings.cf,
+                     "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl,
+                     "stiffness_scale": settings.stiffness_scale, "stiffness_nm_per_rad": float(model.stiffness),
+                     "static_joint_amplitude_rad": static_joint,
+                     "pressure_planes": settings.pressure_planes},
             "settings": settings.to_dict(),
             "summary": summary,
             "repeats": reps,
@@ -345,6 +371,9 @@ def _finalize_group(settings, out, noa):
                 **{f"thrust_{k}_mN": v * 1e3 for k, v in (a.get("thrust_total_N") or {}).items()},
                 **{f"tail_torque_{k}_uNm": v * 1e6 for k, v in (a.get("tail_torque_rms_Nm") or {}).items()},
                 "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
+                # columns added after format 1's first folders: at the end, so the old ones keep their places
+                "wavelength_midline_cm": (a.get("wavelength_midline_m") or float("nan")) * 100,
+                "static_joint_amplitude_rad": static_joint,
             })
     return rows
 
