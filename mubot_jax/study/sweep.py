@@ -379,15 +379,19 @@ def _finalize_group(settings, out, noa):
 
 
 def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True,
-              stop_after_updates: int | None = None, callback=None, log=sys.stderr) -> dict:
+              stop_after_updates: int | None = None, callback=None, log="stderr") -> dict:
     """Run (or continue) a sweep into ``out``: checkpoints, ``cases/*.json`` and ``results.csv``.
     Returns a dict with ``complete`` and timing.  Figures and ``summary.md`` are the report's
     (:func:`mubot_jax.study.report.write_report`).
 
     ``stop_after_updates``: stop (after checkpointing) once this many updates ran in this call —
     a test hook that simulates an interruption.  ``callback(noa, update)`` runs after each update's
-    checkpoint (raising in it interrupts the sweep; rerunning continues).
+    checkpoint (raising in it interrupts the sweep; rerunning continues).  ``log``: where progress and
+    the closing line go — ``"stderr"`` (the default: ``sys.stderr`` at the time of the call, not of
+    the import), a text stream, or None for silence.
     """
+    if log == "stderr":
+        log = sys.stderr
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     check_settings(out, settings)
