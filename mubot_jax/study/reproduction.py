@@ -37,6 +37,9 @@ VARIANTS = {
     "no_nose": ("pressure on every plane but the nose", {"pressure_planes": "no_nose"}),
     "ar2": ("stiffness K̃b = K̂b·AR² (Eq. 13 read with AR²)", {"stiffness_scale": "ar2"}),
 }
+#: the first cap of every variant's bracketing search, V (the cap fitted for the model before the
+#: options existed; fixed here so that the trials do not move when the package's default cap does)
+FIT_START_V = 2.68
 #: the factor between successive caps of the bracketing search, and its most steps
 FIT_STEP = 1.25
 FIT_MAX_STEPS = 8
@@ -97,7 +100,7 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
 def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
     """Fit, sweep, report and score one variant (``base`` holds its settings)."""
     out = Path(out)
-    fit = fit_cap_bracketing(base, out / "fit", start=base.amplitude_max, progress=progress)
+    fit = fit_cap_bracketing(base, out / "fit", start=FIT_START_V, progress=progress)
     cap = fit["amplitude_max_V"]
     row = {"settings": {"pressure_planes": base.pressure_planes, "stiffness_scale": base.stiffness_scale},
            "fit": fit, "folder": str(out / "sweep")}
@@ -189,4 +192,4 @@ def run_reproduction(base: SweepSettings = SweepSettings(), out="results/reprodu
     return rows
 
 
-__all__ = ["FIT_STEP", "VARIANTS", "fit_cap_bracketing", "markdown", "run_reproduction", "run_variant"]
+__all__ = ["FIT_START_V", "FIT_STEP", "VARIANTS", "fit_cap_bracketing", "markdown", "run_reproduction", "run_variant"]
