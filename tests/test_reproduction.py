@@ -1,0 +1,49 @@
+"""The reproduction study's machinery (mubot_jax.study.reproduction): the bracketing fit of the
+voltage cap on tiny sweeps, and the report table."""
+
+from __future__ import annotations
+
+import pytest
+
+from mubot_jax.study import reproduction
+from mubot_jax.study.scorecard import CLAIMS
+from mubot_jax.study.sweep import SweepSettings
+
+TINY = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=2, rollouts=6, elite=3,
+                     duration=0.6, window=0.3)
+CASE = (2, "H", "HM-4")
+
+
+def test_bracketing_fit_steps_until_it_brackets_then_interpolates(tmp_path):
+    # an unreachable target: the search steps down from the start and gives up after max_steps
+    miss = reproduction.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=-1.0, case=CASE, step=1.25,
+                                           max_steps=1, progress=False)
+    assert miss["amplitude_max_V"] is None
+    assert [t["amplitude_max_V"] for t in miss["trials"]] == [2.0, 1.6]
+    s_hi, s_lo = (t["speed_cm_s"] for t in miss["trials"])
+    assert s_lo < s_hi  # less voltage, slower
+    # aim between the two trials: the same folders resume (nothing reruns) and the fit interpolates
+    # linearly between them — a quarter of the way from the slower one gives a quarter of the step
+    target = s_lo + 0.25 * (s_hi - s_lo)
+    hit = reproduction.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=target, case=CASE, step=1.25,
+                                          progress=False)
+    assert [t["speed_cm_s"] for t in hit["trials"]] == [s_hi, s_lo]
+    assert hit["amplitude_max_V"] == pytest.approx(1.6 + 0.25 * 0.4, abs=0.005)
+
+
+def test_markdown_lists_every_claim_and_variant():
+    card = {"claims": {c: {"verdict": "partly", "this_sweep": f"{c} measured"} for c in CLAIMS},
+            "line": "0 of 8 reproduced, 8 partly"}
+    rows = {
+        "default": {"label": "default model", "fit": {"amplitude_max_V": 2.1,
+                                                      "trials": [{"amplitude_max_V": 2.68, "speed_cm_s": 15.0}]},
+                    "scorecard": card, "fastest": "noa6_L_HM-4", "fastest_cm_s": 14.0, "slowest": "noa2_H_HM-2",
+                    "slowest_cm_s": 4.1, "slowest_prediction": {"speed_cm_s": 4.1, "error": -0.05}},
+        "ar2": {"label": "stiffness AR²", "fit": {"amplitude_max_V": None, "trials": []}, "scorecard": None},
+    }
+    md = reproduction.markdown(rows, "mubot-jax reproduce")
+    for c in CLAIMS:
+        assert f"| {c} | **partly**: {c} measured | – |" in md
+    assert "| default model | 2.1 (2.68 → 15) | 6/HM-4/L 14 | 2/HM-2/H 4.1 | 4.1 (-5.0%) |" in md
+    assert "| stiffness AR² | – () | – | – | – (–) |" in md
+    assert "`mubot-jax reproduce`" in md
