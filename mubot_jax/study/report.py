@@ -14,7 +14,7 @@ import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
 from .io import atomic_write_bytes, atomic_write_json, save_figure
-from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER
+from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
 
 MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "o", "HM-4": "o"}
@@ -41,19 +41,31 @@ def _label(c):
 
 
 def _bar_by_noa(ax, cases, values, ylabel):
+    """Bars grouped by NoA; returns the x position of each case by name."""
     noas = sorted({c["case"]["noa"] for c in cases})
-    x, ticks, labels = 0, [], []
+    x, ticks, labels, where = 0, [], [], {}
     for n in noas:
         sel = [(c, v) for c, v in zip(cases, values) if c["case"]["noa"] == n]
         xs = np.arange(x, x + len(sel))
         ax.bar(xs, [v for _, v in sel], label=f"NoA {n}")
         ticks += list(xs)
         labels += [_label(c) for c, _ in sel]
+        where.update({c["case"]["name"]: xi for (c, _), xi in zip(sel, xs)})
         x += len(sel) + 1
     ax.set_xticks(ticks)
     ax.set_xticklabels(labels, rotation=90, fontsize=7)
     ax.set_ylabel(ylabel)
-    ax.legend(fontsize=7)
+    return where
+
+
+def _mark_paper_speeds(ax, where, unit):
+    """The paper's two stated speeds (fastest and slowest case, Sec. III) as stars over their bars."""
+    for tag, colour in (("fastest", "k"), ("slowest", "0.4")):
+        p = PAPER[tag]
+        name = case_name(p["noa"], p["stiffness"], p["hm"])
+        if name in where:
+            ax.plot([where[name]], [p[f"speed_{unit}"]], marker="*", ms=11, color=colour, ls="none",
+                    label=f"paper: {tag} ({case_label(name)}, {p[f'speed_{unit}']:g} {unit.replace('_', '/')})")
 
 
 def _figure(nrows, ncols, figsize):
@@ -104,17 +116,23 @@ def write_figures(out, cases, card=None) -> list:
 
     fig, axs = _figure(2, 1, (9, 6))
     axs = axs[:, 0]
-    _bar_by_noa(axs[0], cases, [_v(s["speed_cm_s"]) for s in S], "speed (cm/s)")
-    _bar_by_noa(axs[1], cases, [_v(s["speed_BL_s"]) for s in S], "speed (BL/s)")
+    for ax, unit in zip(axs, ("cm_s", "BL_s")):
+        where = _bar_by_noa(ax, cases, [_v(s[f"speed_{unit}"]) for s in S], f"speed ({unit.replace('_', '/')})")
+        _mark_paper_speeds(ax, where, unit)
+        ax.set_ylim(top=1.3 * ax.get_ylim()[1])  # room for the legend above the bars
+        ax.legend(fontsize=7, loc="upper left", ncol=3)
     fig.suptitle("Fig. 4: optimised forward speed (best repeat)")
     save_figure(fig, figdir / "fig4_speed.png"); written.append("fig4_speed.png")
 
     fig, axs = _figure(2, 1, (9, 6))
     axs = axs[:, 0]
     _bar_by_noa(axs[0], cases, [_v(s["wavelength_m"]) * 100 for s in S], "wavelength (cm)")
-    axs[0].axhline(PAPER["wavelength_cm"], color="k", ls="--", lw=0.8)
+    axs[0].axhline(PAPER["wavelength_cm"], color="k", ls="--", lw=0.8, label=f"paper ≈ {PAPER['wavelength_cm']:g} cm")
     _bar_by_noa(axs[1], cases, [_v(s["waves_per_segment"]) for s in S], "waves per segment")
-    axs[1].axhline(PAPER["waves_per_segment"], color="k", ls="--", lw=0.8)
+    axs[1].axhline(PAPER["waves_per_segment"], color="k", ls="--", lw=0.8,
+                   label=f"paper ≈ {PAPER['waves_per_segment']:g}")
+    for ax in axs:
+        ax.legend(fontsize=7)
     fig.suptitle("Fig. 5: wavelength of the optimised gaits (dashed: paper)")
     save_figure(fig, figdir / "fig5_wavelength.png"); written.append("fig5_wavelength.png")
 
