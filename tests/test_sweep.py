@@ -148,7 +148,8 @@ def test_report_redraws_without_simulating(quick_dir, monkeypatch):
 
 FORMAT1 = Path(__file__).parent / "data" / "sweep_format1"
 FORMAT1_ARGS = ["sweep", "--noa", "2", "--stiffness", "H", "--hm", "3,4", "--repeats", "2", "--updates", "2",
-                "--rollouts", "4", "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress"]
+                "--rollouts", "4", "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress",
+                "--amplitude-max", "2.68"]  # the folder's cap (fitted for the model of its time)
 
 
 def _superset(new, old, where="") -> None:

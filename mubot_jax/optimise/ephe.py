@@ -41,10 +41,13 @@ from ..xla import jit
 # ---- settings (docs/ephe.md; the bounds are not in the paper: docs/parameters.md) ---------------
 DEFAULT_ROLLOUTS = 50  #: M, rollouts per update (paper Sec. III)
 DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
-#: e_max, V: voltage amplitude cap (not in the paper).  Fitted so that the paper's fastest case
-#: (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's EPHE protocol, with R = 10 Ω
-#: and f in [0.5, 2.5] Hz: ``mubot-jax calibrate`` (docs/calibration.md).
-AMPLITUDE_MAX = 2.68
+#: e_max, V: voltage amplitude cap (not in the paper) — the model's one fitted number.  Fitted so
+#: that the paper's fastest case (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's
+#: EPHE protocol, with R = 10 Ω, f in [0.5, 2.5] Hz and the default model (boundary pressure at the
+#: trailing edge): ``mubot-jax reproduce`` (docs/reproduction.md; trials 2.144 V → 12.12 cm/s and
+#: 2.68 V → 13.97 cm/s, interpolated).  The model before (pressure on every plane) fitted 2.68 V
+#: (docs/calibration.md).
+AMPLITUDE_MAX = 2.49
 FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/calibration.md)
 FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
 INITIAL_SIGMA_LOGIT = 1.0  #: initial σ of amplitude / frequency logits
