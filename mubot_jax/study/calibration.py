@@ -107,7 +107,8 @@ def spearman(a, b) -> float:
     return float((ra * rb).sum() / den) if den > 0 else float("nan")
 
 
-def _case_speed(out: Path, noa, stiffness, hm) -> dict:
+def case_speed(out: Path, noa, stiffness, hm) -> dict:
+    """The best-repeat speeds (cm/s, BL/s; None if diverged) and frequency of one case of a sweep folder."""
     rec = json.loads((out / "cases" / f"{case_name(noa, stiffness, hm)}.json").read_text())
     s = rec["summary"]
     return {"speed_cm_s": s["speed_cm_s"], "speed_cm_s_mean": s["speed_cm_s_mean"],
@@ -129,7 +130,7 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
         s = dataclasses.replace(base, noa=(noa,), stiffness=(stiffness,), hm=(hm,), amplitude_max=float(e))
         folder = out / f"e_max_{e:g}V"
         run_sweep(s, folder, progress=progress)
-        rows.append({"amplitude_max_V": float(e), **_case_speed(folder, noa, stiffness, hm)})
+        rows.append({"amplitude_max_V": float(e), **case_speed(folder, noa, stiffness, hm)})
     e_fit = interpolate_crossing([r["amplitude_max_V"] for r in rows], [r["speed_cm_s"] for r in rows], target_cm_s)
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target_cm_s, "resistance_ohm": base.resistance,
             "frequency_band_Hz": [base.frequency_min, base.frequency_max], "grid": rows,

@@ -23,7 +23,7 @@ import dataclasses
 import math
 from pathlib import Path
 
-from .calibration import interpolate_crossing
+from .calibration import case_speed, interpolate_crossing
 from .io import atomic_write_bytes, atomic_write_json
 from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
@@ -50,11 +50,8 @@ def _paper_case(tag: str) -> tuple:
     return p["noa"], p["stiffness"], p["hm"]
 
 
-def _case_speed_cm_s(folder: Path, noa, stiffness, hm):
-    import json
-
-    rec = json.loads((folder / "cases" / f"{case_name(noa, stiffness, hm)}.json").read_text())
-    v = rec["summary"]["speed_cm_s"]
+def _case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
+    v = case_speed(folder, noa, stiffness, hm)["speed_cm_s"]
     return float("nan") if v is None else float(v)
 
 
