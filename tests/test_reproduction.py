@@ -5,7 +5,7 @@ from __future__ import annotations
 
 import pytest
 
-from mubot_jax.study import reproduction
+from mubot_jax.study import calibration, reproduction
 from mubot_jax.study.scorecard import CLAIMS
 from mubot_jax.study.sweep import SweepSettings
 
@@ -16,7 +16,7 @@ CASE = (2, "H", "HM-4")
 
 def test_bracketing_fit_steps_until_it_brackets_then_interpolates(tmp_path):
     # an unreachable target: the search steps down from the start and gives up after max_steps
-    miss = reproduction.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=-1.0, case=CASE, step=1.25,
+    miss = calibration.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=-1.0, case=CASE, step=1.25,
                                            max_steps=1, progress=False)
     assert miss["amplitude_max_V"] is None
     assert [t["amplitude_max_V"] for t in miss["trials"]] == [2.0, 1.6]
@@ -25,7 +25,7 @@ def test_bracketing_fit_steps_until_it_brackets_then_interpolates(tmp_path):
     # aim between the two trials: the same folders resume (nothing reruns) and the fit interpolates
     # linearly between them — a quarter of the way from the slower one gives a quarter of the step
     target = s_lo + 0.25 * (s_hi - s_lo)
-    hit = reproduction.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=target, case=CASE, step=1.25,
+    hit = calibration.fit_cap_bracketing(TINY, tmp_path, start=2.0, target_cm_s=target, case=CASE, step=1.25,
                                           progress=False)
     assert [t["speed_cm_s"] for t in hit["trials"]] == [s_hi, s_lo]
     assert hit["amplitude_max_V"] == pytest.approx(1.6 + 0.25 * 0.4, abs=0.005)

@@ -84,8 +84,19 @@ def test_resume_after_interruption_is_bit_identical(quick_dir, tmp_path):
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k])
-    # a finished folder: rerunning recomputes nothing and still succeeds
+    # a finished folder: rerunning recomputes nothing (no case file rewritten) and still succeeds
+    from mubot_jax.study.sweep import FINISHED_FILE
+
+    assert (out / FINISHED_FILE).is_file()
+    stamps = {p: p.stat().st_mtime_ns for p in (out / "cases").glob("*.json")}
     assert main(["sweep", "--quick", "--out", str(out), "--no-progress"]) == 0
+    assert {p: p.stat().st_mtime_ns for p in (out / "cases").glob("*.json")} == stamps
+    # a case file gone (or the marker from another analysis version): that rerun re-analyses, same bytes
+    lost = sorted(stamps)[0]
+    want = lost.read_bytes()
+    lost.unlink()
+    assert main(["sweep", "--quick", "--out", str(out), "--no-progress"]) == 0
+    assert lost.read_bytes() == want
 
 
 def test_mismatched_folder_refused(quick_dir, capsys):
@@ -112,7 +123,16 @@ def test_model_options_are_settings(quick_dir, capsys):
     assert m.pressure_planes == "no_nose" and m.stiffness == pytest.approx(0.5 / 16 * 2.0**2 * 1e-3)
     assert settings_case_model(dataclasses.replace(s, stiffness_scale="literal"), 2, "L", "HM-4").stiffness == \
         pytest.approx(0.5 / 16 * 1e-3)
-    for flag, value in (("--pressure-planes", "every_plane"), ("--stiffness-scale", "literal")):
+    # the resistive coefficients, AR and the fin spring ratio Γ(N+1) of Eq. 12 are sweep flags too
+    s = settings_from_args(build_parser().parse_args(base + ["--cd", "0.5", "--cf", "0.03", "--ar", "3",
+                                                             "--fin-stiffness-ratio", "1"]))
+    m = settings_case_model(s, 2, "H", "HM-4")
+    assert (float(m.cd), float(m.cf), float(m.fin_stiffness_ratio)) == (0.5, 0.03, 1.0)
+    assert float(m.segment_length) == pytest.approx(3 * float(m.segment_depth))
+    with pytest.raises(ValueError, match="fin_stiffness_ratio"):
+        SweepSettings(fin_stiffness_ratio=float("nan"))
+    for flag, value in (("--pressure-planes", "every_plane"), ("--stiffness-scale", "literal"),
+                        ("--fin-stiffness-ratio", "2"), ("--cd", "1")):
         assert main(base + ["--no-progress", flag, value]) == 2
         err = capsys.readouterr().err
         assert "different settings" in err and flag[2:].replace("-", "_") in err
@@ -215,3 +235,26 @@ def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:
         np.testing.assert_array_equal(a[k], b[k], err_msg=k)
+
+
+def test_every_setting_round_trips_through_settings_json(tmp_path):
+    """Every SweepSettings field, changed from its default, is written to settings.json and read back
+    equal; non-finite bounds (which JSON cannot hold) are refused up front."""
+    from mubot_jax.study.sweep import SweepSettings, check_settings
+
+    changed = dict(noa=(4, 2), stiffness=("L",), hm=("HM-2", "HM-1"), repeats=2, updates=3, rollouts=10, elite=4,
+                   duration=1.2, window=0.4, dt=2.0e-3, seed=7, ar=2.5, cf=0.05, cd=1.5, resistance=8.0,
+                   amplitude_max=3.1, frequency_min=0.6, frequency_max=2.2, sigma_floor=0.02,
+                   negative_rewards="clip", pressure_planes="no_nose", stiffness_scale="ar2", fin_stiffness_ratio=2.0)
+    fields = {f.name for f in dataclasses.fields(SweepSettings)}
+    assert set(changed) == fields, "a new setting needs a value here"
+    s = SweepSettings(**changed)
+    assert all(getattr(s, k) != getattr(SweepSettings(), k) for k in fields)
+    check_settings(tmp_path, s)
+    stored = json.loads((tmp_path / "settings.json").read_text())["settings"]
+    back = SweepSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in fields})
+    assert back == s
+    check_settings(tmp_path, back)  # the same folder accepts what it stored
+    for bad in ({"amplitude_max": float("inf")}, {"frequency_max": float("inf")}, {"sigma_floor": float("nan")}):
+        with pytest.raises(ValueError, match="finite"):
+            SweepSettings(**bad)

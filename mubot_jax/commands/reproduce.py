@@ -4,6 +4,8 @@ paper's fastest case (docs/reproduction.md)."""
 
 from __future__ import annotations
 
+from . import UsageError
+
 
 def register(subparsers):
     from ..study.reproduction import VARIANTS
@@ -14,10 +16,15 @@ def register(subparsers):
         description="For each variant (" + "; ".join(f"{k}: {label}" for k, (label, _) in VARIANTS.items())
         + "): fit the voltage cap on NoA 6/HM-4/H to the paper's 13.3 cm/s, run the 36-case sweep, report "
         "and score it. Writes reproduction.md and reproduction.json; every run is a resumable sweep folder, "
-        "so rerunning continues. Each variant costs a few full sweeps.",
+        "so rerunning continues. Each variant costs a few full sweeps; then the controlled experiments "
+        "(one model field changed at the default model's fitted cap) behind the claims it misses.",
     )
     p.add_argument("--out", default="results/reproduction", help="output folder (default results/reproduction)")
-    p.add_argument("--only", default=None, help=f"comma list of variants to run (default all: {','.join(VARIANTS)})")
+    from ..study.experiments import EXPERIMENT_KEYS
+
+    p.add_argument("--only", default=None,
+                   help=f"comma list of variants and experiments to run (default all: {','.join(VARIANTS)},"
+                   f"{','.join(EXPERIMENT_KEYS)}; an experiment runs the default variant too)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
@@ -26,9 +33,16 @@ def run(args) -> int:
     from ..study.reproduction import run_reproduction
 
     only = None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
-    command = "mubot-jax reproduce" + ("" if args.out == "results/reproduction" else f" --out {args.out}")
-    rows = run_reproduction(out=args.out, only=only, progress=not args.no_progress, command=command)
+    # the command as the report shows it: what decides the content, not where it was written
+    command = "mubot-jax reproduce" + ("" if only is None else " --only " + ",".join(only))
+    try:
+        rows = run_reproduction(out=args.out, only=only, progress=not args.no_progress, command=command)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
     for key, row in rows.items():
+        if key == "experiments":
+            print("experiments: " + ", ".join(row))
+            continue
         card = row.get("scorecard")
         print(f"{key}: e_max {row['fit']['amplitude_max_V']} V; " + (card["line"] if card else "no cap fitted"))
     print(f"wrote {args.out}/reproduction.md and reproduction.json")

@@ -8,6 +8,10 @@ from . import UsageError
 from .flags import add_bounds_args, bounds_from_args
 
 
+DEFAULT_OUT = "results/sweep"
+QUICK_OUT = "results/sweep_quick"
+
+
 def _int_list(text):
     try:
         return tuple(int(v) for v in text.split(",") if v.strip())
@@ -55,8 +59,15 @@ def register(subparsers):
     p.add_argument("--stiffness-scale", choices=tuple(STIFFNESS_SCALES),
                    help="reading of Eq. 13 that turns Table I's K̂b into the joint stiffness K̃b: ar4 (K̂b·AR⁴, as "
                    f"written), ar2 (K̂b·AR²), literal (K̃b = K̂b); docs/model.md §1.1 (default {d.stiffness_scale})")
+    p.add_argument("--ar", type=float, help=f"segment aspect ratio AR = l/h (default {show(d.ar)})")
+    p.add_argument("--cf", type=float, help=f"friction coefficient C_f, Eq. 7 (default {show(d.cf)})")
+    p.add_argument("--cd", type=float, help=f"drag coefficient C_d, Eq. 7 (default {show(d.cd)})")
+    p.add_argument("--fin-stiffness-ratio", type=float,
+                   help=f"fin-joint spring over body spring, Γ(N+1) of Eq. 12 (default {show(d.fin_stiffness_ratio)})")
     add_bounds_args(p)
-    p.add_argument("--out", default="results/sweep", help="results folder (default results/sweep)")
+    p.add_argument("--out", default=None,
+                   help=f"results folder (default {DEFAULT_OUT}; {QUICK_OUT} with --quick, so a smoke run never "
+                   "blocks the full one)")
     p.add_argument("--quick", action="store_true",
                    help="smoke preset (< 1 min): NoA 2, H, HM-3/HM-4, 2 repeats, 2 updates × 8 rollouts, 1 s swims")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -69,7 +80,7 @@ def settings_from_args(args):
 
     fields = {}
     for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "seed",
-                 "resistance", "pressure_planes", "stiffness_scale"):
+                 "resistance", "pressure_planes", "stiffness_scale", "ar", "cf", "cd", "fin_stiffness_ratio"):
         v = getattr(args, name, None)
         if v is not None:
             fields[name] = v
@@ -87,6 +98,8 @@ def run(args) -> int:
     from ..study.sweep import run_sweep
 
     settings = settings_from_args(args)
+    if args.out is None:
+        args.out = QUICK_OUT if args.quick else DEFAULT_OUT
     if args.stop_after_updates is not None and args.stop_after_updates < 0:
         raise UsageError("--stop-after-updates must be >= 0")
     res = run_sweep(settings, args.out, progress=not args.no_progress, stop_after_updates=args.stop_after_updates)

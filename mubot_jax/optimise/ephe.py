@@ -30,6 +30,7 @@ small positive weight; if all weights vanish (all elite rewards equal) the weigh
 from __future__ import annotations
 
 import dataclasses
+import math
 from typing import Any
 
 import jax
@@ -90,6 +91,12 @@ class EPHEConfig:
             raise ValueError(f"rollouts must be an integer >= 1, got {self.rollouts!r}")
         if not (isinstance(self.elite, int) and 1 <= self.elite <= self.rollouts):
             raise ValueError(f"elite must be an integer in [1, rollouts={self.rollouts}], got {self.elite!r}")
+        # finite bounds only: an infinite cap or band has no logistic map, and would not round-trip
+        # through settings.json (JSON has no inf)
+        for name in ("amplitude_max", "frequency_min", "frequency_max", "initial_sigma_logit",
+                     "initial_sigma_phase", "sigma_floor"):
+            if not math.isfinite(getattr(self, name)):
+                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
         if not self.amplitude_max > 0:
             raise ValueError(f"amplitude_max must be > 0, got {self.amplitude_max!r}")
         if not 0 < self.frequency_min < self.frequency_max:

@@ -137,6 +137,56 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
             "amplitude_max_V": None if e_fit is None else round(e_fit, 2)}
 
 
+#: the factor between successive caps of the bracketing search, and its most steps
+FIT_STEP = 1.25
+FIT_MAX_STEPS = 8
+
+
+def _case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
+    v = case_speed(folder, noa, stiffness, hm)["speed_cm_s"]
+    return float("nan") if v is None else float(v)
+
+
+def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_s: float | None = None,
+                       case=None, step: float = FIT_STEP, max_steps: int = FIT_MAX_STEPS,
+                       progress: bool = True) -> dict:
+    """The voltage cap (V, 0.01 V) at which ``case`` (default: the paper's fastest) swims at
+    ``target_cm_s`` (default: the paper's speed for it) under ``settings``' protocol.
+    (:func:`fit_amplitude_cap` fits on a fixed grid; this search needs two or three trials.)
+
+    Trials at ``start``, then ``start·step^k`` upwards or downwards until two successive caps
+    bracket the target; linear interpolation between them.  Returns the trials and
+    ``amplitude_max_V`` (None if no bracket within ``max_steps``)."""
+    out = Path(out)
+    noa, stiffness, hm = case or FIT_CASE
+    target = PAPER["fastest"]["speed_cm_s"] if target_cm_s is None else float(target_cm_s)
+    trials = []
+
+    def trial(cap):
+        cap = round(float(cap), 3)
+        s = dataclasses.replace(settings, noa=(noa,), stiffness=(stiffness,), hm=(hm,), amplitude_max=cap)
+        folder = out / f"e_max_{cap:g}V"
+        run_sweep(s, folder, progress=progress, log=None)
+        speed = _case_speed_cm_s(folder, noa, stiffness, hm)
+        trials.append({"amplitude_max_V": cap, "speed_cm_s": speed})
+        return speed
+
+    cap = float(start)
+    speed = trial(cap)
+    direction = 1.0 if speed < target else -1.0
+    for _ in range(max_steps):
+        nxt = cap * step**direction
+        s2 = trial(nxt)
+        if (s2 - target) * (speed - target) <= 0:
+            break
+        cap, speed = nxt, s2
+    caps = [t["amplitude_max_V"] for t in trials]
+    speeds = [t["speed_cm_s"] for t in trials]
+    fitted = interpolate_crossing(caps[-2:], speeds[-2:], target) if len(trials) >= 2 else None
+    return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
+            "amplitude_max_V": None if fitted is None else round(fitted, 2)}
+
+
 def summarize_sweep(out) -> dict:
     """The sensitivity table's quantities for one finished sweep folder."""
     cases = load_cases(out)
@@ -296,5 +346,6 @@ def run_calibration(base: SweepSettings, out="results/calibration", *, fit: bool
     return res
 
 
-__all__ = ["FIT_CASE", "FIT_GRID_V", "FIT_TARGET_CM_S", "fit_amplitude_cap", "interpolate_crossing",
+__all__ = ["FIT_CASE", "FIT_GRID_V", "FIT_MAX_STEPS", "FIT_STEP", "FIT_TARGET_CM_S", "fit_amplitude_cap",
+           "fit_cap_bracketing", "interpolate_crossing",
            "markdown", "run_calibration", "sensitivity_study", "spearman", "summarize_sweep", "variations"]

@@ -26,6 +26,7 @@ from typing import Any, Mapping
 from ..physics.model import (
     COIL_RESISTANCE,
     DEFAULT_PRESSURE_PLANES,
+    FIN_STIFFNESS_RATIO,
     PAPER_AR,
     PAPER_CD,
     PAPER_CF,
@@ -102,7 +103,7 @@ PAPER["claims"] = {
 }
 
 __all__ = [
-    "COIL_RESISTANCE", "DEFAULT_PRESSURE_PLANES", "DEFAULT_STIFFNESS_SCALE", "HM_ORDER", "HYDRO_PRESETS",
+    "COIL_RESISTANCE", "DEFAULT_PRESSURE_PLANES", "DEFAULT_STIFFNESS_SCALE", "FIN_STIFFNESS_RATIO", "HM_ORDER", "HYDRO_PRESETS",
     "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF", "PRESSURE_PLANES", "STIFFNESS_ORDER",
     "STIFFNESS_PRESETS_NMM", "STIFFNESS_SCALES", "case_label", "case_model", "case_name", "make_model",
     "normalized_stiffness_nmm", "parse_hm", "parse_stiffness", "parse_stiffness_scale",
@@ -249,7 +250,9 @@ def make_model(
 def case_model(noa: int, stiffness: str, hm: str, *, ar: float = PAPER_AR, cf: float = PAPER_CF,
                cd: float = PAPER_CD, resistance: float = COIL_RESISTANCE,
                stiffness_scale: str = DEFAULT_STIFFNESS_SCALE,
-               pressure_planes: str = DEFAULT_PRESSURE_PLANES) -> Model:
+               pressure_planes: str = DEFAULT_PRESSURE_PLANES,
+               fin_stiffness_ratio: float = FIN_STIFFNESS_RATIO) -> Model:
     """The model of one Table I case (the sweep's and the calibration's)."""
     return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=ar, cf=cf, cd=cd, resistance=resistance,
-                      stiffness_scale=stiffness_scale, pressure_planes=pressure_planes)
+                      stiffness_scale=stiffness_scale, pressure_planes=pressure_planes,
+                      fin_stiffness_ratio=fin_stiffness_ratio)

@@ -142,9 +142,16 @@ def write_figures(out, cases, card=None) -> list:
         sel = [c for c in cases if c["case"]["noa"] == n]
         xs = np.arange(len(sel))
         w = 0.8 / len(MECHANISMS)
+        tops = np.zeros(len(sel))
         for k, mech in enumerate(MECHANISMS):
             vals = [_v((c["summary"]["thrust_total_N"] or {}).get(mech)) * 1e3 for c in sel]
             axs[0, j].bar(xs + (k - 1.5) * w, vals, w, label=mech)
+            tops = np.fmax(tops, np.nan_to_num(np.asarray(vals, float), nan=0.0))
+        # the paper's primary balancing mechanism of each case's HM (Sec. III-B), starred over its bar
+        px = [i + (MECHANISMS.index(PAPER["balancing_primary"][c["case"]["hm"]]) - 1.5) * w
+              for i, c in enumerate(sel) if c["case"]["hm"] in PAPER["balancing_primary"]]
+        py = [1.08 * tops[i] for i, c in enumerate(sel) if c["case"]["hm"] in PAPER["balancing_primary"]]
+        axs[0, j].plot(px, py, "k*", ms=5, ls="none", label="paper's primary")
         axs[0, j].axhline(0, color="k", lw=0.5)
         axs[0, j].set_title(f"NoA {n}: thrust by mechanism")
         axs[0, j].set_ylabel("mean thrust (mN)")
@@ -153,7 +160,8 @@ def write_figures(out, cases, card=None) -> list:
         for k, mech in enumerate(tmechs):
             vals = [_v((c["summary"]["tail_torque_rms_Nm"] or {}).get(mech)) * 1e6 for c in sel]
             axs[1, j].bar(xs + (k - 1) * w, vals, w, label=mech)
-        axs[1, j].set_title(f"NoA {n}: tail torque (RMS)")
+        axs[1, j].set_title(f"NoA {n}: tail torque (RMS)\npaper: added mass ≈ spring except "
+                            f"{PAPER['tail_torque_exception_stiffness']}; drag negligible", fontsize=8)
         axs[1, j].set_ylabel("torque about fin joint (µN·m)")
         for ax in axs[:, j]:
             ax.set_xticks(xs)
@@ -174,6 +182,10 @@ def write_figures(out, cases, card=None) -> list:
                 hm = c["case"]["hm"]
                 ax.plot(range(len(d)), [_v(v) * 1e3 for v in d], marker=MARKERS[hm],
                         mfc="none" if hm == "HM-3" else None, label=hm)
+            # the paper (Sec. III-B, Fig. 7): the fin's drag thrust is negligible except NoA 2 / HM-1
+            exc = PAPER["fin_drag_exception"]
+            note = f"paper: T ≈ 0 except {exc['hm']}" if n == exc["noa"] else "paper: T ≈ 0"
+            ax.plot([n + 1], [0.0], marker="o", ms=9, mfc="none", mec="k", ls="none", label=note)
             labels = ["H"] + ["B"] * (n - 1) + ["P", "T"]
             ax.set_xticks(range(n + 2))
             ax.set_xticklabels(labels)

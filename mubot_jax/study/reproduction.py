@@ -4,7 +4,7 @@ reading of the paper's ambiguities, every variant with the one calibrated number
 For each variant (one model decision changed at a time, :data:`VARIANTS`):
 
 1. **Fit** the voltage cap e_max on the paper's fastest case only (NoA 6 / HM-4 / H, 13.3 cm/s) by
-   the paper's EPHE protocol — a bracketing search (:func:`fit_cap_bracketing`): start at the
+   the paper's EPHE protocol — a bracketing search (:func:`~mubot_jax.study.calibration.fit_cap_bracketing`): start at the
    package's cap, step by a constant factor until two caps bracket the target, interpolate
    linearly.  Each trial is an ordinary resumable single-case sweep folder.
 2. **Sweep** the 36 cases at the fitted cap (a resumable sweep folder), **report** it (figures,
@@ -23,7 +23,9 @@ import dataclasses
 import math
 from pathlib import Path
 
-from .calibration import case_speed, interpolate_crossing
+from .calibration import case_speed, fit_cap_bracketing
+from .experiments import EXPERIMENT_KEYS, run_experiments
+from .experiments import markdown as experiments_markdown
 from .io import atomic_write_bytes, atomic_write_json
 from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
@@ -40,11 +42,6 @@ VARIANTS = {
 #: the first cap of every variant's bracketing search, V (the cap fitted for the model before the
 #: options existed; fixed here so that the trials do not move when the package's default cap does)
 FIT_START_V = 2.68
-#: the factor between successive caps of the bracketing search, and its most steps
-FIT_STEP = 1.25
-FIT_MAX_STEPS = 8
-
-
 def _paper_case(tag: str) -> tuple:
     p = PAPER[tag]
     return p["noa"], p["stiffness"], p["hm"]
@@ -53,45 +50,6 @@ def _paper_case(tag: str) -> tuple:
 def _case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
     v = case_speed(folder, noa, stiffness, hm)["speed_cm_s"]
     return float("nan") if v is None else float(v)
-
-
-def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_s: float | None = None,
-                       case=None, step: float = FIT_STEP, max_steps: int = FIT_MAX_STEPS,
-                       progress: bool = True) -> dict:
-    """The voltage cap (V, 0.01 V) at which ``case`` (default: the paper's fastest) swims at
-    ``target_cm_s`` (default: the paper's speed for it) under ``settings``' protocol.
-
-    Trials at ``start``, then ``start·step^k`` upwards or downwards until two successive caps
-    bracket the target; linear interpolation between them.  Returns the trials and
-    ``amplitude_max_V`` (None if no bracket within ``max_steps``)."""
-    out = Path(out)
-    noa, stiffness, hm = case or _paper_case("fastest")
-    target = PAPER["fastest"]["speed_cm_s"] if target_cm_s is None else float(target_cm_s)
-    trials = []
-
-    def trial(cap):
-        cap = round(float(cap), 3)
-        s = dataclasses.replace(settings, noa=(noa,), stiffness=(stiffness,), hm=(hm,), amplitude_max=cap)
-        folder = out / f"e_max_{cap:g}V"
-        run_sweep(s, folder, progress=progress, log=None)
-        speed = _case_speed_cm_s(folder, noa, stiffness, hm)
-        trials.append({"amplitude_max_V": cap, "speed_cm_s": speed})
-        return speed
-
-    cap = float(start)
-    speed = trial(cap)
-    direction = 1.0 if speed < target else -1.0
-    for _ in range(max_steps):
-        nxt = cap * step**direction
-        s2 = trial(nxt)
-        if (s2 - target) * (speed - target) <= 0:
-            break
-        cap, speed = nxt, s2
-    caps = [t["amplitude_max_V"] for t in trials]
-    speeds = [t["speed_cm_s"] for t in trials]
-    fitted = interpolate_crossing(caps[-2:], speeds[-2:], target) if len(trials) >= 2 else None
-    return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
-            "amplitude_max_V": None if fitted is None else round(fitted, 2)}
 
 
 def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
@@ -172,21 +130,41 @@ def markdown(rows: dict, command: str) -> str:
 
 def run_reproduction(base: SweepSettings = SweepSettings(), out="results/reproduction", *, only=None,
                      progress: bool = True, command: str = "mubot-jax reproduce") -> dict:
-    """Every variant of :data:`VARIANTS` (or those named in ``only``), then ``reproduction.json`` and
-    ``reproduction.md`` in ``out``.  Returns the rows by variant name."""
+    """Every variant of :data:`VARIANTS` and every controlled experiment of
+    :mod:`mubot_jax.study.experiments` (or those named in ``only``), then ``reproduction.json`` and
+    ``reproduction.md`` in ``out``.  The experiments hold the default model's fitted cap, so naming
+    one runs (or resumes) the default variant too.  Returns the rows by variant name, and the
+    experiments under ``"experiments"`` when any ran."""
     out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    unknown = sorted(set(only or ()) - set(VARIANTS))
+    names = set(only) if only is not None else set(VARIANTS) | set(EXPERIMENT_KEYS)
+    unknown = sorted(names - set(VARIANTS) - set(EXPERIMENT_KEYS))
     if unknown:
-        raise ValueError(f"unknown variant(s) {', '.join(unknown)}; choose from {', '.join(VARIANTS)}")
+        raise ValueError(f"unknown variant(s) or experiment(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join((*VARIANTS, *EXPERIMENT_KEYS))}")
+    wanted_exp = [k for k in EXPERIMENT_KEYS if k in names]
+    if wanted_exp:
+        names.add("default")
+    out.mkdir(parents=True, exist_ok=True)
     rows = {}
     for key, (label, changes) in VARIANTS.items():
-        if only is not None and key not in only:
-            continue
-        rows[key] = {"label": label, **run_variant(dataclasses.replace(base, **changes), out / key, progress=progress)}
-    atomic_write_json(out / "reproduction.json", rows)
-    atomic_write_bytes(out / "reproduction.md", markdown(rows, command).encode())
-    return rows
+        if key in names:
+            rows[key] = {"label": label,
+                         **run_variant(dataclasses.replace(base, **changes), out / key, progress=progress)}
+    exp = None
+    cap = rows.get("default", {}).get("fit", {}).get("amplitude_max_V")
+    if wanted_exp and cap is not None:
+        exp = run_experiments(dataclasses.replace(base, amplitude_max=cap), out / "default" / "sweep",
+                              out / "experiments", progress=progress, only=wanted_exp)
+    result = {**rows, **({"experiments": exp} if exp is not None else {})}
+    atomic_write_json(out / "reproduction.json", result)
+    md = markdown(rows, command)
+    if exp is not None:
+        md += "\n" + "\n".join(["## Controlled experiments", "",
+                                   "One change at a time from the default model at its fitted cap "
+                                   f"({cap:g} V); the claims each is about, graded by the scorecard's rules.", "",
+                                   *experiments_markdown(exp, rows["default"].get("scorecard"))])
+    atomic_write_bytes(out / "reproduction.md", md.encode())
+    return result
 
 
-__all__ = ["FIT_START_V", "FIT_STEP", "VARIANTS", "fit_cap_bracketing", "markdown", "run_reproduction", "run_variant"]
+__all__ = ["FIT_START_V", "VARIANTS", "markdown", "run_reproduction", "run_variant"]

@@ -37,7 +37,8 @@ from ..physics.model import stack_models
 from ..physics.rollout import SimOptions, batch_rewards
 from .analysis import analyze
 from .io import atomic_write_bytes, atomic_write_json, write_csv
-from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, HYDRO_PRESETS,
+from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
+                       HM_ORDER, HYDRO_PRESETS,
                        NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
                        case_name, normalized_stiffness_nmm, parse_hm, parse_stiffness_scale,
                        static_joint_amplitude_rad)
@@ -45,7 +46,7 @@ from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNE
 FORMAT_VERSION = 1
 #: Settings added to format 1 after its first folders were written, with the value a folder whose
 #: settings.json lacks the key was made with (the model before the option existed).
-LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4"}
+LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "fin_stiffness_ratio": FIN_STIFFNESS_RATIO}
 _INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
 _UPDATE_TAG = 0x5A3D
 
@@ -80,6 +81,7 @@ class SweepSettings:
     negative_rewards: str = "shift"
     pressure_planes: str = DEFAULT_PRESSURE_PLANES
     stiffness_scale: str = DEFAULT_STIFFNESS_SCALE
+    fin_stiffness_ratio: float = FIN_STIFFNESS_RATIO
 
     def __post_init__(self):
         noa = tuple(int(n) for n in self.noa)
@@ -104,6 +106,11 @@ class SweepSettings:
         if self.pressure_planes not in PRESSURE_PLANES:
             raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {self.pressure_planes!r}")
         object.__setattr__(self, "stiffness_scale", parse_stiffness_scale(self.stiffness_scale))
+        for name in ("ar", "cf", "cd", "fin_stiffness_ratio"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= (0 if name != "ar" else 1e-9)):
+                raise ValueError(f"{name} must be a finite number {'> 0' if name == 'ar' else '>= 0'}, got {v!r}")
+            object.__setattr__(self, name, float(v))
         self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
         self.options()  # validates duration/window/dt
 
@@ -201,7 +208,7 @@ def settings_case_model(settings: SweepSettings, noa: int, stiffness: str, hm: s
     pressure planes from the settings)."""
     return case_model(noa, stiffness, hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
                       resistance=settings.resistance, stiffness_scale=settings.stiffness_scale,
-                      pressure_planes=settings.pressure_planes)
+                      pressure_planes=settings.pressure_planes, fin_stiffness_ratio=settings.fin_stiffness_ratio)
 
 
 def _search_keys(settings: SweepSettings, noa: int):
@@ -351,7 +358,8 @@ def _finalize_group(settings, out, noa):
                      "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl,
                      "stiffness_scale": settings.stiffness_scale, "stiffness_nm_per_rad": float(model.stiffness),
                      "static_joint_amplitude_rad": static_joint,
-                     "pressure_planes": settings.pressure_planes},
+                     "pressure_planes": settings.pressure_planes,
+                     "fin_stiffness_ratio": settings.fin_stiffness_ratio},
             "settings": settings.to_dict(),
             "summary": summary,
             "repeats": reps,
@@ -376,6 +384,33 @@ def _finalize_group(settings, out, noa):
                 "static_joint_amplitude_rad": static_joint,
             })
     return rows
+
+
+#: written last, after every case file and ``results.csv``: the sweep is finished and analysed.
+FINISHED_FILE = "finished.json"
+#: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change, so that finished
+#: folders are re-analysed once by the new code instead of being served stale
+ANALYSIS_VERSION = 2
+
+
+def _finished_record(settings: SweepSettings) -> dict:
+    return {"settings_hash": settings_hash(settings.to_dict()), "analysis_version": ANALYSIS_VERSION}
+
+
+def _mark_finished(out: Path, settings: SweepSettings) -> None:
+    atomic_write_json(out / FINISHED_FILE, _finished_record(settings))
+
+
+def _is_finished(out: Path, settings: SweepSettings) -> bool:
+    """True when ``out`` holds a finished sweep of ``settings`` analysed by this code version."""
+    try:
+        rec = json.loads((out / FINISHED_FILE).read_text())
+    except (OSError, ValueError):
+        return False
+    if rec != _finished_record(settings) or not (out / "results.csv").is_file():
+        return False
+    return all((out / "cases" / f"{case_name(n, s, h)}.json").is_file()
+               for n in settings.noa for s, h in settings.cases())
 
 
 def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True,
@@ -420,10 +455,17 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
         if pbar is not None:
             pbar.close()
     t_opt = time.perf_counter() - t0
+    if n_roll == 0 and _is_finished(out, settings):
+        # finished earlier and analysed by this version of the analysis: nothing to redo
+        if log is not None:
+            print(f"sweep already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
+        return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
+                "rows": len(settings.cases()) * settings.repeats * n_groups}
     rows = []
     for noa in settings.noa:
         rows += _finalize_group(settings, out, noa)
     write_csv(out / "results.csv", rows)
+    _mark_finished(out, settings)
     wall = time.perf_counter() - t0
     rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
     if log is not None:
