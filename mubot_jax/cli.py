@@ -12,7 +12,9 @@ import argparse
 import importlib
 import os
 import pkgutil
+import signal
 import sys
+import threading
 
 from . import __version__, commands
 from .commands import UsageError
@@ -49,19 +51,73 @@ def build_parser() -> argparse.ArgumentParser:
     return parser
 
 
+class Terminated(BaseException):
+    """SIGTERM, turned into an exception so that it unwinds like Ctrl-C (files are written
+    atomically, so unwinding at any point leaves a consistent folder)."""
+
+
+def _on_sigterm(signum, frame):
+    raise Terminated()
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     use_all_host_cores()  # before a command initialises a JAX backend
+    previous = None
+    if threading.current_thread() is threading.main_thread():  # signal handlers live on the main thread
+        previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
         return int(args.func(args) or 0)
+    except Terminated:
+        print(f"mubot-jax {args.command}: terminated (rerun the same command to continue)", file=sys.stderr)
+        return 143
     except (UsageError, ValueError, FileNotFoundError) as exc:
         print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"mubot-jax {args.command}: interrupted", file=sys.stderr)
+        print(f"mubot-jax {args.command}: interrupted (rerun the same command to continue)", file=sys.stderr)
         return 130
+    finally:
+        if previous is not None:
+            signal.signal(signal.SIGTERM, previous)
+
+
+def console_main() -> None:
+    """The ``mubot-jax`` executable: :func:`main` in a worker thread, so that Ctrl-C and SIGTERM are
+    answered at once even while the worker sits inside a long XLA call (Python runs signal handlers
+    on the main thread only, and only between bytecodes).  On a signal the process prints one line
+    and leaves with ``os._exit`` (130 for SIGINT, 143 for SIGTERM): every results file is written
+    atomically, so the folder is consistent (an interrupted write leaves only a temp file, cleared on
+    the next run), and skipping interpreter teardown avoids tearing down XLA's threads mid-call."""
+    argv = sys.argv[1:]
+    name = next((a for a in argv if not a.startswith("-")), "")
+    result: dict = {}
+
+    def work():
+        try:
+            result["code"] = main(argv)
+        except SystemExit as exc:  # argparse's exits (usage errors, --help, --version)
+            result["code"] = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
+        except BaseException as exc:  # noqa: BLE001 - re-raised on the main thread
+            result["error"] = exc
+
+    signal.signal(signal.SIGTERM, _on_sigterm)
+    worker = threading.Thread(target=work, name="mubot-jax", daemon=True)
+    try:
+        worker.start()
+        while worker.is_alive():
+            worker.join(0.1)
+    except (KeyboardInterrupt, Terminated) as exc:
+        code, what = (143, "terminated") if isinstance(exc, Terminated) else (130, "interrupted")
+        print(f"mubot-jax {name}: {what} (rerun the same command to continue)".replace("  ", " "), file=sys.stderr)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    if "error" in result:
+        raise result["error"]
+    sys.exit(result.get("code", 0))
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    console_main()

@@ -218,3 +218,61 @@ def test_cli_optimize_ephe_writes_json(tmp_path, capsys):
     assert doc["amplitude_max"] == 2.0 and doc["frequency_band"] == [1.0, 2.0]
     gait = mj.gait_from_dict(doc["gait"])
     assert 0 < float(gait.amplitude[0]) < 2.0 and 1.0 < float(gait.frequency) < 2.0
+
+
+def test_output_paths_that_cannot_be_written_get_one_line(tmp_path, capsys):
+    """--out naming a file where a folder is needed, a path under a file, or a folder where a file
+    is needed: exit 2 with one line that names the path, before any simulation."""
+    from mubot_jax.cli import main
+
+    a_file = tmp_path / "a_file"
+    a_file.write_text("x")
+    a_dir = tmp_path / "swim.npz"
+    a_dir.mkdir()
+    figs = tmp_path / "sweepdir"
+    cases = [
+        (["sweep", "--quick", "--out", str(a_file)], "is a file"),
+        (["sweep", "--quick", "--out", str(a_file / "sub")], "is a file"),
+        (["simulate", "--noa", "2", "--duration", "0.2", "--out", str(a_dir)], "is a folder"),
+        (["simulate", "--noa", "2", "--duration", "0.2", "--out", str(a_file / "x.npz")], "is a file"),
+    ]
+    for argv, what in cases:
+        assert main(argv) == 2, argv
+        err = capsys.readouterr().err.strip().splitlines()
+        assert len(err) == 1 and what in err[0], (argv, err)
+    from mubot_jax.study.io import ensure_folder
+
+    figs.mkdir()
+    (figs / "figures").write_text("not a folder")
+    with pytest.raises(ValueError, match="is a file"):
+        ensure_folder(figs / "figures")
+
+
+@pytest.mark.parametrize("sig,code,word", [("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")])
+def test_a_signal_ends_a_sweep_at_once_with_one_line(tmp_path, sig, code, word):
+    """SIGTERM and Ctrl-C (SIGINT) are answered within seconds even mid-compile or mid-update (the
+    work runs off the main thread): one line, exit 143 / 130, no traceback, and rerunning the same
+    command finishes the sweep from the folder left behind."""
+    import signal
+    import time
+
+    out = tmp_path / "sig"
+    cmd = [sys.executable, "-m", "mubot_jax.cli", "sweep", "--quick", "--no-progress", "--out", str(out)]
+    # a shell without job control starts background jobs with SIGINT ignored, and Python keeps an
+    # ignored SIGINT ignored: give the child the default disposition, as a terminal's Ctrl-C finds it
+    proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=lambda: signal.signal(signal.SIGINT, signal.SIG_DFL))
+    deadline = time.monotonic() + 120
+    while not (out / "settings.json").exists() and proc.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    time.sleep(1.0)  # inside the first compile or update
+    assert proc.poll() is None, "the sweep ended before the signal"
+    sent = time.monotonic()
+    proc.send_signal(getattr(signal, sig))
+    _, err = proc.communicate(timeout=120)
+    assert time.monotonic() - sent < 5.0, "the signal took more than 5 s to act"
+    assert proc.returncode == code, err
+    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    assert lines == [f"mubot-jax sweep: {word} (rerun the same command to continue)"], err
+    done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stderr

@@ -47,3 +47,46 @@ def test_markdown_lists_every_claim_and_variant():
     assert "| default model | 2.1 (2.68 → 15) | 6/HM-4/L 14 | 2/HM-2/H 4.1 | 4.1 (-5.0%) |" in md
     assert "| stiffness AR² | – () | – | – | – (–) |" in md
     assert "`mubot-jax reproduce`" in md
+
+
+def test_bracketing_stops_when_a_step_moves_the_speed_away(tmp_path, monkeypatch):
+    """Speed that falls as the cap rises past its best (joints folding over): the search stops after
+    the first step away from the target, tries the other side of the start once, and fits no cap
+    when that moves away too, saying why, instead of stepping on."""
+    def speed_of(cap):  # a peak of 11.9 cm/s at 2.68 V, below the 13.3 target
+        return 11.9 - 4.0 * abs(cap - 2.68)
+
+    monkeypatch.setattr(calibration, "run_sweep", lambda s, folder, **kw: folder.mkdir(parents=True))
+    monkeypatch.setattr(calibration, "_case_speed_cm_s",
+                        lambda folder, *case: speed_of(float(folder.name[len("e_max_"):-1])))
+    res = calibration.fit_cap_bracketing(TINY, tmp_path, start=2.68, target_cm_s=13.3, case=CASE, progress=False)
+    assert [t["amplitude_max_V"] for t in res["trials"]] == [2.68, 3.35, 2.144]
+    assert res["amplitude_max_V"] is None and res["note"].count("moved away") == 2
+    # a peak above the target below the start: the way back down finds the bracket
+    monkeypatch.setattr(calibration, "_case_speed_cm_s",
+                        lambda folder, *case: 14.0 - 4.0 * abs(float(folder.name[len("e_max_"):-1]) - 2.2))
+    back = calibration.fit_cap_bracketing(TINY, tmp_path / "back", start=2.68, target_cm_s=13.3, case=CASE,
+                                          progress=False)
+    assert [t["amplitude_max_V"] for t in back["trials"]] == [2.68, 3.35, 2.144]
+    assert back["note"] is None and 2.144 < back["amplitude_max_V"] < 2.68
+    ok = calibration.fit_cap_bracketing(TINY, tmp_path / "ok", start=2.68, target_cm_s=11.0, case=CASE,
+                                        progress=False)  # above the peak's other side: down from 2.68 brackets
+    assert ok["note"] is None and ok["amplitude_max_V"] is not None
+
+
+def test_a_subset_run_keeps_the_other_columns(tmp_path, monkeypatch):
+    """`reproduce --only X` into a folder that holds earlier results keeps their columns in the
+    report (and the order of VARIANTS), replacing only what it ran."""
+    def fake_variant(base, out, progress=True):
+        return {"settings": {"stiffness_scale": base.stiffness_scale}, "folder": str(out),
+                "fit": {"amplitude_max_V": None, "trials": [], "note": f"fake {base.stiffness_scale}"},
+                "scorecard": None}
+
+    monkeypatch.setattr(reproduction, "run_variant", fake_variant)
+    first = reproduction.run_reproduction(out=tmp_path, only=("ar2",), progress=False)
+    assert list(first) == ["ar2"]
+    second = reproduction.run_reproduction(out=tmp_path, only=("literal",), progress=False,
+                                           command="mubot-jax reproduce --only literal")
+    assert list(second) == ["ar2", "literal"]
+    md = (tmp_path / "reproduction.md").read_text()
+    assert "fake ar2" in md and "fake literal" in md and "earlier runs" in md

@@ -125,7 +125,8 @@ def test_model_options_are_settings(quick_dir, capsys):
         pytest.approx(0.5 / 16 * 1e-3)
     # the resistive coefficients, AR and the fin spring ratio Γ(N+1) of Eq. 12 are sweep flags too
     s = settings_from_args(build_parser().parse_args(base + ["--cd", "0.5", "--cf", "0.03", "--ar", "3",
-                                                             "--fin-stiffness-ratio", "1"]))
+                                                             "--fin-stiffness-ratio", "1", "--dt", "0.002"]))
+    assert s.dt == 0.002 and s.options().dt == 0.002
     m = settings_case_model(s, 2, "H", "HM-4")
     assert (float(m.cd), float(m.cf), float(m.fin_stiffness_ratio)) == (0.5, 0.03, 1.0)
     assert float(m.segment_length) == pytest.approx(3 * float(m.segment_depth))
@@ -258,3 +259,30 @@ def test_every_setting_round_trips_through_settings_json(tmp_path):
     for bad in ({"amplitude_max": float("inf")}, {"frequency_max": float("inf")}, {"sigma_floor": float("nan")}):
         with pytest.raises(ValueError, match="finite"):
             SweepSettings(**bad)
+
+
+def test_a_crash_during_the_first_settings_write_does_not_lock_the_folder(tmp_path):
+    """The temp file that a crash inside the first settings.json write leaves is the project's own:
+    the folder is accepted, and the stale temp (older than a live write can be) is cleared, while a
+    fresh one (a concurrent write) and a user's file are left alone."""
+    from mubot_jax.study.io import STALE_TEMP_S, clear_stale_temp_files, is_temp_file
+    from mubot_jax.study.sweep import SettingsMismatch, SweepSettings, check_settings
+
+    out = tmp_path / "crashed"
+    out.mkdir()
+    stale = out / ".settings.json.ab12_x9Z.tmp"
+    stale.write_text('{"hash": ')
+    old = stale.stat().st_mtime - 10 * STALE_TEMP_S
+    os.utime(stale, (old, old))
+    fresh = out / ".results.csv.Zz99aa11.tmp"
+    fresh.write_text("noa,")
+    assert is_temp_file(stale) and is_temp_file(fresh) and not is_temp_file(out / "settings.json")
+    s = SweepSettings.quick()
+    check_settings(out, s)  # accepted: only our own leftover was there
+    assert clear_stale_temp_files(out) == [stale]
+    assert not stale.exists() and fresh.exists()
+    other = tmp_path / "users"
+    other.mkdir()
+    (other / "notes.txt").write_text("mine")
+    with pytest.raises(SettingsMismatch, match="not empty"):
+        check_settings(other, s)

@@ -212,8 +212,14 @@ def check_out_path(path: str, suffixes: tuple[str, ...], flag: str = "--out") ->
     if ext not in suffixes:
         raise UsageError(f"{flag} must end in {' or '.join(suffixes)}, got {path!r}")
     parent = os.path.dirname(os.path.abspath(path))
+    if os.path.exists(parent) and not os.path.isdir(parent):
+        raise UsageError(f"{flag}: {parent!r} is a file, not a folder")
     if not os.path.isdir(parent):
         raise UsageError(f"{flag}: folder {parent!r} does not exist")
+    if os.path.isdir(path):
+        raise UsageError(f"{flag}: {path!r} is a folder; give a file name")
+    if not os.access(parent, os.W_OK):
+        raise UsageError(f"{flag}: folder {parent!r} is not writable")
     return path
 
 

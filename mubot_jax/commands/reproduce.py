@@ -34,7 +34,7 @@ def run(args) -> int:
 
     only = None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
     # the command as the report shows it: what decides the content, not where it was written
-    command = "mubot-jax reproduce" + ("" if only is None else " --only " + ",".join(only))
+    command = "mubot-jax reproduce" + ("" if only is None else f" --only {','.join(only)}")
     try:
         rows = run_reproduction(out=args.out, only=only, progress=not args.no_progress, command=command)
     except ValueError as exc:

@@ -47,6 +47,7 @@ def register(subparsers):
     p.add_argument("--elite", type=int, help=f"best rollouts used per update K (default {d.elite}; M/2 with --rollouts)")
     p.add_argument("--duration", type=float, help=f"swim length, s (default {show(d.duration)})")
     p.add_argument("--window", type=float, help=f"reward window at the end of the swim, s (default {show(d.window)})")
+    p.add_argument("--dt", type=float, help=f"integration step, s (default {show(d.dt)}, docs/convergence.md)")
     p.add_argument("--seed", type=int, help=f"PRNG seed (default {d.seed})")
     p.add_argument("--resistance", type=float,
                    help=f"coil resistance R, ohm (default {show(d.resistance)}, docs/calibration.md)")
@@ -79,7 +80,7 @@ def settings_from_args(args):
     from ..study.sweep import SweepSettings
 
     fields = {}
-    for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "seed",
+    for name in ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
                  "resistance", "pressure_planes", "stiffness_scale", "ar", "cf", "cd", "fin_stiffness_ratio"):
         v = getattr(args, name, None)
         if v is not None:

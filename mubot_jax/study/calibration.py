@@ -30,7 +30,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_write_bytes, atomic_write_json
+from .io import atomic_write_bytes, atomic_write_json, ensure_folder
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .report import load_cases, write_report
 from .sweep import SweepSettings, run_sweep
@@ -171,20 +171,38 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
         trials.append({"amplitude_max_V": cap, "speed_cm_s": speed})
         return speed
 
-    cap = float(start)
-    speed = trial(cap)
-    direction = 1.0 if speed < target else -1.0
-    for _ in range(max_steps):
-        nxt = cap * step**direction
-        s2 = trial(nxt)
-        if (s2 - target) * (speed - target) <= 0:
-            break
-        cap, speed = nxt, s2
-    caps = [t["amplitude_max_V"] for t in trials]
-    speeds = [t["speed_cm_s"] for t in trials]
-    fitted = interpolate_crossing(caps[-2:], speeds[-2:], target) if len(trials) >= 2 else None
+    def search(cap, speed, direction):
+        """Step from (cap, speed) until a bracket (returns the two caps and speeds) or a reason not to."""
+        for _ in range(max_steps):
+            nxt = cap * step**direction
+            s2 = trial(nxt)
+            if (s2 - target) * (speed - target) <= 0:
+                return (round(cap, 3), round(nxt, 3)), (speed, s2), None
+            if not abs(s2 - target) < abs(speed - target):
+                # the step moved the speed away from the target: speed is not monotonic in the cap
+                # here (e.g. joints folding over at large amplitude)
+                return None, None, (f"the speed moved away from {target:g} cm/s as the cap went from "
+                                    f"{cap:g} to {round(nxt, 3):g} V ({_fmt_speed(speed)} → "
+                                    f"{_fmt_speed(s2)} cm/s)")
+            cap, speed = nxt, s2
+        return None, None, f"no bracket of {target:g} cm/s within {max_steps} steps of ×{step:g}"
+
+    s0 = trial(float(start))
+    direction = 1.0 if s0 < target else -1.0
+    caps, speeds, note = search(float(start), s0, direction)
+    if caps is None and "moved away" in note:
+        # not monotonic: the other side of the start may still reach the target
+        caps, speeds, back = search(float(start), s0, -direction)
+        note = None if caps is not None else f"{note}; and {back}"
+    fitted = None if caps is None else interpolate_crossing(caps, speeds, target)
+    if caps is None:
+        note = f"{note}: no cap fits"
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
-            "amplitude_max_V": None if fitted is None else round(fitted, 2)}
+            "amplitude_max_V": None if fitted is None else round(fitted, 2), "note": note}
+
+
+def _fmt_speed(v) -> str:
+    return f"{v:.3g}" if math.isfinite(v) else "–"
 
 
 def summarize_sweep(out) -> dict:
@@ -325,8 +343,7 @@ def run_calibration(base: SweepSettings, out="results/calibration", *, fit: bool
     target; else around ``base`` as given).  ``only``: names of :func:`variations` to run (the
     first one run is the reference of the rank correlations).
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_folder(out)
     res = {"fit": None, "sensitivity": {}}
     previous = out / "calibration.json"
     if previous.is_file():  # keep the step not rerun now

@@ -11,7 +11,9 @@ import io
 import json
 import math
 import os
+import re
 import tempfile
+import time
 from pathlib import Path
 
 import numpy as np
@@ -42,6 +44,53 @@ def atomic_write_bytes(path, data: bytes) -> None:
             os.close(dfd)
     except OSError:
         pass
+
+
+#: the temp files :func:`atomic_write_bytes` makes: ``.<name>.<mkstemp's 8 random chars>.tmp``
+_TEMP_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
+#: a temp file older than this is a crash's leftover: a live atomic write lasts milliseconds
+STALE_TEMP_S = 60.0
+
+
+def is_temp_file(path) -> bool:
+    """True for a temp file of :func:`atomic_write_bytes` (live or left by a crash)."""
+    return bool(_TEMP_NAME.match(Path(path).name))
+
+
+def clear_stale_temp_files(folder, *, older_than_s: float = STALE_TEMP_S) -> list:
+    """Delete the temp files a crashed atomic write left under ``folder`` (recursively; only ours,
+    only those older than ``older_than_s`` so a concurrent write is never touched).  Returns them."""
+    folder = Path(folder)
+    now = time.time()
+    removed = []
+    for p in folder.rglob(".*.tmp") if folder.is_dir() else ():
+        try:
+            if p.is_file() and is_temp_file(p) and now - p.stat().st_mtime > older_than_s:
+                p.unlink()
+                removed.append(p)
+        except OSError:  # vanished meanwhile, or not ours to delete: leave it
+            pass
+    return removed
+
+
+def ensure_folder(path) -> Path:
+    """Create the results folder ``path`` (and its parents), or raise one ``ValueError`` line saying
+    why it cannot be one: a file in its place, a file among its parents, no permission."""
+    path = Path(path)
+    if path.exists() and not path.is_dir():
+        raise ValueError(f"{path} is a file, not a folder; give another --out")
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise ValueError(f"{path}: {parent} is a file, not a folder; give another --out")
+            break
+    try:
+        path.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"cannot create the folder {path}: {exc.strerror or exc}") from None
+    if not os.access(path, os.W_OK):
+        raise ValueError(f"the folder {path} is not writable; give another --out")
+    return path
 
 
 def json_ready(x):

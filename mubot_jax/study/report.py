@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
-from .io import atomic_write_bytes, atomic_write_json, save_figure
+from .io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figure
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
 
@@ -109,8 +109,7 @@ def write_figures(out, cases, card=None) -> list:
     ``out/figures``; returns the names.  ``card``: the :func:`~mubot_jax.study.scorecard.scorecard`
     of ``cases`` when the caller has it."""
     out = Path(out)
-    figdir = out / "figures"
-    figdir.mkdir(parents=True, exist_ok=True)
+    figdir = ensure_folder(out / "figures")
     written = []
     S = [c["summary"] for c in cases]
 

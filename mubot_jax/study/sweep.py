@@ -36,7 +36,8 @@ from ..physics.gait import Gait, gait_to_dict, vector_to_gait
 from ..physics.model import stack_models
 from ..physics.rollout import SimOptions, batch_rewards
 from .analysis import analyze
-from .io import atomic_write_bytes, atomic_write_json, write_csv
+from .io import (atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder, is_temp_file,
+                 write_csv)
 from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
                        HM_ORDER, HYDRO_PRESETS,
                        NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
@@ -175,7 +176,8 @@ def check_settings(out: Path, settings: SweepSettings) -> dict:
             f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}{note}); "
             "rerun with the same options or use another --out folder"
         )
-    elif out.exists() and any(out.iterdir()):
+    elif out.exists() and any(not is_temp_file(p) for p in out.iterdir()):
+        # (a temp file alone is the leftover of a crash during this very write: the folder is ours)
         raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
     atomic_write_json(path, {"hash": d_hash, "settings": d})
     return d
@@ -427,9 +429,11 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
     """
     if log == "stderr":
         log = sys.stderr
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
+    out = ensure_folder(out)
     check_settings(out, settings)
+    stale = clear_stale_temp_files(out)
+    if stale and log is not None:
+        print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
     n_groups = len(settings.noa)
     done0 = 0
     for noa in settings.noa:
