@@ -60,6 +60,11 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+def _stop_line(command: str, what: str) -> str:
+    """The one line printed when a run is interrupted or terminated."""
+    return f"mubot-jax{' ' + command if command else ''}: {what} (rerun the same command to continue)"
+
+
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -70,13 +75,13 @@ def main(argv=None) -> int:
     try:
         return int(args.func(args) or 0)
     except Terminated:
-        print(f"mubot-jax {args.command}: terminated (rerun the same command to continue)", file=sys.stderr)
+        print(_stop_line(args.command, "terminated"), file=sys.stderr)
         return 143
     except (UsageError, ValueError, FileNotFoundError) as exc:
         print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2
     except KeyboardInterrupt:
-        print(f"mubot-jax {args.command}: interrupted (rerun the same command to continue)", file=sys.stderr)
+        print(_stop_line(args.command, "interrupted"), file=sys.stderr)
         return 130
     finally:
         if previous is not None:
@@ -110,7 +115,7 @@ def console_main() -> None:
             worker.join(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
         code, what = (143, "terminated") if isinstance(exc, Terminated) else (130, "interrupted")
-        print(f"mubot-jax {name}: {what} (rerun the same command to continue)".replace("  ", " "), file=sys.stderr)
+        print(_stop_line(name, what), file=sys.stderr)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

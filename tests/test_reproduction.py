@@ -57,13 +57,13 @@ def test_bracketing_stops_when_a_step_moves_the_speed_away(tmp_path, monkeypatch
         return 11.9 - 4.0 * abs(cap - 2.68)
 
     monkeypatch.setattr(calibration, "run_sweep", lambda s, folder, **kw: folder.mkdir(parents=True))
-    monkeypatch.setattr(calibration, "_case_speed_cm_s",
+    monkeypatch.setattr(calibration, "case_speed_cm_s",
                         lambda folder, *case: speed_of(float(folder.name[len("e_max_"):-1])))
     res = calibration.fit_cap_bracketing(TINY, tmp_path, start=2.68, target_cm_s=13.3, case=CASE, progress=False)
     assert [t["amplitude_max_V"] for t in res["trials"]] == [2.68, 3.35, 2.144]
     assert res["amplitude_max_V"] is None and res["note"].count("moved away") == 2
     # a peak above the target below the start: the way back down finds the bracket
-    monkeypatch.setattr(calibration, "_case_speed_cm_s",
+    monkeypatch.setattr(calibration, "case_speed_cm_s",
                         lambda folder, *case: 14.0 - 4.0 * abs(float(folder.name[len("e_max_"):-1]) - 2.2))
     back = calibration.fit_cap_bracketing(TINY, tmp_path / "back", start=2.68, target_cm_s=13.3, case=CASE,
                                           progress=False)

@@ -142,7 +142,8 @@ FIT_STEP = 1.25
 FIT_MAX_STEPS = 8
 
 
-def _case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
+def case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
+    """The best-repeat speed of one case of a sweep folder, cm/s (NaN if it diverged)."""
     v = case_speed(folder, noa, stiffness, hm)["speed_cm_s"]
     return float("nan") if v is None else float(v)
 
@@ -167,7 +168,7 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
         s = dataclasses.replace(settings, noa=(noa,), stiffness=(stiffness,), hm=(hm,), amplitude_max=cap)
         folder = out / f"e_max_{cap:g}V"
         run_sweep(s, folder, progress=progress, log=None)
-        speed = _case_speed_cm_s(folder, noa, stiffness, hm)
+        speed = case_speed_cm_s(folder, noa, stiffness, hm)
         trials.append({"amplitude_max_V": cap, "speed_cm_s": speed})
         return speed
 
@@ -364,5 +365,5 @@ def run_calibration(base: SweepSettings, out="results/calibration", *, fit: bool
 
 
 __all__ = ["FIT_CASE", "FIT_GRID_V", "FIT_MAX_STEPS", "FIT_STEP", "FIT_TARGET_CM_S", "fit_amplitude_cap",
-           "fit_cap_bracketing", "interpolate_crossing",
+           "case_speed", "case_speed_cm_s", "fit_cap_bracketing", "interpolate_crossing",
            "markdown", "run_calibration", "sensitivity_study", "spearman", "summarize_sweep", "variations"]

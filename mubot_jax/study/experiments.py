@@ -38,7 +38,6 @@ from ..physics.rollout import SimOptions, simulate
 from .calibration import fit_cap_bracketing
 from .protocol import PAPER, PAPER_CD, case_label, case_name
 from .report import load_cases, write_report
-from .scorecard import scorecard
 from .sweep import SweepSettings, run_sweep, settings_case_model
 
 #: key (its folder) -> (label, SweepSettings changes, the claims it is about)
@@ -62,9 +61,9 @@ def run_sweep_experiment(base: SweepSettings, changes: dict, out, *, progress: b
     and scored."""
     s = dataclasses.replace(base, **changes)
     run_sweep(s, out, progress=progress)
-    write_report(out)
+    card = write_report(out)["scorecard"]  # the report scores the cases it draws
     cases = load_cases(out)
-    return {"folder": str(out), "changes": changes, "scorecard": scorecard(cases),
+    return {"folder": str(out), "changes": changes, "scorecard": card,
             "speeds_cm_s": {c["case"]["name"]: c["summary"]["speed_cm_s"] for c in cases}}
 
 

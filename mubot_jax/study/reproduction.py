@@ -24,13 +24,13 @@ import json
 import math
 from pathlib import Path
 
-from .calibration import case_speed, fit_cap_bracketing
+from .calibration import case_speed_cm_s, fit_cap_bracketing
 from .experiments import EXPERIMENT_KEYS, run_experiments
 from .experiments import markdown as experiments_markdown
 from .io import atomic_write_bytes, atomic_write_json, ensure_folder
 from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
-from .scorecard import CLAIMS, scorecard
+from .scorecard import CLAIMS
 from .sweep import SweepSettings, run_sweep
 
 #: One change at a time from the package's defaults: key (its folder) -> (label, SweepSettings fields).
@@ -44,14 +44,11 @@ VARIANTS = {
 #: the first cap of every variant's bracketing search, V (the cap fitted for the model before the
 #: options existed; fixed here so that the trials do not move when the package's default cap does)
 FIT_START_V = 2.68
+
+
 def _paper_case(tag: str) -> tuple:
     p = PAPER[tag]
     return p["noa"], p["stiffness"], p["hm"]
-
-
-def _case_speed_cm_s(folder: Path, noa, stiffness, hm) -> float:
-    v = case_speed(folder, noa, stiffness, hm)["speed_cm_s"]
-    return float("nan") if v is None else float(v)
 
 
 def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
@@ -67,12 +64,10 @@ def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
     s = dataclasses.replace(base, amplitude_max=cap)
     folder = out / "sweep"
     run_sweep(s, folder, progress=progress)
-    write_report(folder)
+    row["scorecard"] = write_report(folder)["scorecard"]  # the report scores the cases it draws
     cases = load_cases(folder)
-    card = scorecard(cases)
-    row["scorecard"] = card
     noa, st, hm = _paper_case("slowest")
-    slow = _case_speed_cm_s(folder, noa, st, hm)
+    slow = case_speed_cm_s(folder, noa, st, hm)
     target = PAPER["slowest"]["speed_cm_s"]
     row["slowest_prediction"] = {"case": case_name(noa, st, hm), "speed_cm_s": slow, "paper_cm_s": target,
                                  "error": (slow - target) / target if math.isfinite(slow) else None}
