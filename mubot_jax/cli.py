@@ -80,6 +80,13 @@ def main(argv=None) -> int:
     except (UsageError, ValueError, FileNotFoundError) as exc:
         print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2
+    except OSError as exc:
+        # a write or read the system refused (full disk, permissions, I/O error): every results file
+        # is written atomically, so the previous good state is still on disk and a rerun resumes
+        where = f" {exc.filename}" if exc.filename else ""
+        print(f"mubot-jax {args.command}: error: cannot access{where}: {exc.strerror or exc} "
+              "(the last good state is kept; rerun the same command once fixed)", file=sys.stderr)
+        return 1
     except KeyboardInterrupt:
         print(_stop_line(args.command, "interrupted"), file=sys.stderr)
         return 130

@@ -75,9 +75,13 @@ def _write_case(folder, noa, st, hm, speed, balancing):
     from mubot_jax.study.protocol import case_name
 
     name = case_name(noa, st, hm)
-    rec = {"case": {"name": name, "noa": noa, "stiffness": st, "hm": hm},
-           "summary": {"speed_cm_s": speed, "speed_BL_s": None if speed is None else speed / 20,
-                       "balancing_mechanism": balancing}}
+    from mubot_jax.study.sweep import SUMMARY_KEYS
+
+    # a complete record (the reader checks every key the report uses), with what this test varies
+    summary = {**dict.fromkeys(SUMMARY_KEYS), "best_repeat": 0, "speed_cm_s": speed,
+               "speed_BL_s": None if speed is None else speed / 20, "balancing_mechanism": balancing}
+    rec = {"case": {"name": name, "noa": noa, "stiffness": st, "hm": hm}, "summary": summary,
+           "repeats": [{"final_speed_cm_s": speed, "best_gait": {}}]}
     (folder / "cases").mkdir(parents=True, exist_ok=True)
     (folder / "cases" / f"{name}.json").write_text(json.dumps(rec))
 

@@ -196,10 +196,10 @@ def test_animate_python_api(tmp_path):
 
 
 def test_cli_optimize_usage_errors(tmp_path):
-    assert main(["optimize", "--noa", "0"]) == 2
-    assert main(["optimize", "--optimizer", "nope"]) == 2
-    assert main(["optimize", "--out", str(tmp_path / "x.txt")]) == 2
-    assert main(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
+    assert run_cli(["optimize", "--noa", "0"]) == 2
+    assert run_cli(["optimize", "--optimizer", "nope"]) == 2
+    assert run_cli(["optimize", "--out", str(tmp_path / "x.txt")]) == 2
+    assert run_cli(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
 
 
 def test_cli_optimize_ephe_writes_json(tmp_path, capsys):

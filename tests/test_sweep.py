@@ -3,6 +3,7 @@
 import csv
 import dataclasses
 import json
+import math
 import os
 import shutil
 import subprocess
@@ -174,7 +175,11 @@ FORMAT1_ARGS = ["sweep", "--noa", "2", "--stiffness", "H", "--hm", "3,4", "--rep
 
 
 def _superset(new, old, where="") -> None:
-    """Every field of ``old`` is in ``new`` with exactly the same value (new may have more)."""
+    """Every field of ``old`` is in ``new`` with the same value (new may have more): exactly for
+    ints, strings and the JAX results (speeds, gaits, σ come straight from the float32 EPHE states,
+    which are compared bit for bit below), to 1e-12 relative for the float64 host-side analysis
+    (wavelengths, thrust splits): numpy's BLAS/LAPACK kernels differ by CPU (the reference was
+    written on an Intel AVX-512 machine; an AMD EPYC gives 1-ulp differences in a wavelength fit)."""
     if isinstance(old, dict):
         assert isinstance(new, dict), where
         for k, v in old.items():
@@ -184,8 +189,20 @@ def _superset(new, old, where="") -> None:
         assert isinstance(new, list) and len(new) == len(old), where
         for i, (a, b) in enumerate(zip(new, old)):
             _superset(a, b, f"{where}[{i}]")
+    elif isinstance(old, float) and _host_side(where):
+        assert type(new) is type(old) and math.isclose(new, old, rel_tol=1e-12, abs_tol=1e-300), \
+            f"{where}: {new!r} != {old!r}"
     else:
         assert new == old and type(new) is type(old), f"{where}: {new!r} != {old!r}"
+
+
+#: the summary fields copied from a repeat's host-side analysis (the rest of the summary is EPHE's)
+_HOST_ANALYSIS = ("wavelength_m", "waves_per_segment", "wavelength_midline_m", "A_bar_over_l", "U_over_lf",
+                  "thrust_total_N", "tail_torque_rms_Nm", "drag_thrust_per_link_N")
+
+
+def _host_side(where: str) -> bool:
+    return "/analysis/" in where or any(f"/summary/{k}" in where for k in _HOST_ANALYSIS)
 
 
 def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically(tmp_path):

@@ -22,24 +22,30 @@ def register(subparsers) -> None:
                     "the robot).  .gif needs only Pillow; .mp4 needs ffmpeg on PATH.",
     )
     flags.add_model_gait_args(p)
-    p.add_argument("--out", required=True, metavar="FILE", help="output file, .gif or .mp4")
+    from ..study.animation import FPS_RANGE, MAX_FRAME_PIXELS
+
+    p.add_argument("--out", required=True, metavar="FILE", type=flags.path_type, help="output file, .gif or .mp4")
     p.add_argument("--fps", type=float, default=None,
-                   help="frames per second (default: real time, one frame per stored sample)")
-    p.add_argument("--from-npz", default=None, metavar="FILE.npz",
+                   help=f"frames per second, {FPS_RANGE[0]:g}..{FPS_RANGE[1]:g} (default: real time, one frame per "
+                        "stored sample)")
+    p.add_argument("--from-npz", default=None, metavar="FILE.npz", type=flags.path_type,
                    help="animate a trajectory saved by 'mubot-jax simulate --out' (model/gait flags ignored)")
-    p.add_argument("--dpi", type=int, default=100, help="resolution (default 100)")
+    p.add_argument("--dpi", type=int, default=100,
+                   help=f"resolution of the 6 in × 4 in frame, 10..{MAX_FRAME_PIXELS // 6} (default 100)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..study.animation import movie_writer, render
+    from ..study.animation import check_dpi, check_fps, movie_writer, render
 
     flags.check_out_path(args.out, (".gif", ".mp4"))
-    if args.fps is not None and not args.fps > 0:
-        raise UsageError(f"--fps must be > 0, got {args.fps!r}")
-    if args.dpi < 10:
-        raise UsageError(f"--dpi must be >= 10, got {args.dpi!r}")
+    try:
+        if args.fps is not None:
+            check_fps(args.fps)
+        check_dpi(args.dpi)
+    except ValueError as exc:
+        raise UsageError(f"--{str(exc)}") from None
     movie_writer(args.out, args.fps or 25.0)  # .mp4 without ffmpeg: fail before simulating
 
     if args.from_npz is not None:

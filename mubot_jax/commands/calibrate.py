@@ -4,8 +4,10 @@ of the 36-case sweep to R, the cap and the frequency band (docs/calibration.md).
 from __future__ import annotations
 
 import argparse
+import math
 
 from . import UsageError
+from .flags import path_type
 
 
 def register(subparsers):
@@ -17,7 +19,7 @@ def register(subparsers):
         "R, the cap and the frequency band changed one at a time. Every run is a resumable sweep folder; "
         "writes calibration.md and calibration.json. Several full sweeps: tens of minutes.",
     )
-    p.add_argument("--out", default="results/calibration", help="output folder (default results/calibration)")
+    p.add_argument("--out", default="results/calibration", type=path_type, help="output folder (default results/calibration)")
     p.add_argument("--skip-fit", action="store_true", help="sensitivity only, around the current defaults")
     p.add_argument("--skip-sensitivity", action="store_true", help="fit only")
     p.add_argument("--grid", default=None, help="voltage caps for the fit, V, comma-separated (default: "
@@ -39,8 +41,8 @@ def run(args) -> int:
             grid = tuple(float(v) for v in args.grid.split(",") if v.strip())
         except ValueError:
             raise UsageError(f"--grid expects comma-separated voltages, got {args.grid!r}") from None
-        if len(grid) < 2 or any(not v > 0 for v in grid):
-            raise UsageError(f"--grid needs at least two voltages > 0, got {args.grid!r}")
+        if len(grid) < 2 or any(not (math.isfinite(v) and v > 0) for v in grid) or len(set(grid)) != len(grid):
+            raise UsageError(f"--grid needs at least two distinct finite voltages > 0, got {args.grid!r}")
     base, case, target = SweepSettings(), FIT_CASE, FIT_TARGET_CM_S
     if args.quick:
         base = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2", "HM-4"), repeats=1, updates=2, rollouts=6,

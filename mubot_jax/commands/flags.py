@@ -41,10 +41,94 @@ NPZ_KEYS = (
 )
 
 
+#: the largest NoA the CLI builds: the compiled step is unrolled per link, so its compile time
+#: grows with NoA (about 20 s at NoA 4 on two cores) and NoA in the hundreds would compile for hours
+#: before failing; the Python API takes any NoA
+MAX_CLI_NOA = 32
+#: rates behind the refusal estimates (two CPU cores, NoA 4, docs/performance.md): integration
+#: steps per second of one swim, and swimmer-steps per second of a large batch
+SINGLE_STEPS_PER_S = 1.0e4
+BATCH_STEPS_PER_S = 7.0e5
+#: work estimated to take longer than this is refused up front, with the estimate: a day for the
+#: batch commands (sweep, optimize), an hour for one swim (simulate, animate)
+MAX_ESTIMATE_S = 24 * 3600.0
+MAX_SWIM_ESTIMATE_S = 3600.0
+
+
+def _argparse_error(message):
+    import argparse
+
+    return argparse.ArgumentTypeError(message)
+
+
+def noa_type(text) -> int:
+    """``--noa``: an integer in 1..:data:`MAX_CLI_NOA`."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise _argparse_error(f"expected an integer NoA, got {text!r}") from None
+    if not 1 <= value <= MAX_CLI_NOA:
+        raise _argparse_error(f"NoA must be in 1..{MAX_CLI_NOA} (the compile time grows with NoA; the Python "
+                              f"API takes larger ones), got {value}")
+    return value
+
+
+def seed_type(text) -> int:
+    """``--seed``: an integer JAX keeps whole (0..2**32 - 1)."""
+    from ..optimise.gait_space import check_seed
+
+    try:
+        return check_seed(int(text))
+    except ValueError as exc:
+        raise _argparse_error(str(exc) if text.strip().lstrip("-").isdigit() else f"expected an integer, got {text!r}") from None
+
+
+def path_type(text) -> str:
+    """An output path: not empty (an empty ``--out`` would silently mean the current folder)."""
+    if not text.strip():
+        raise _argparse_error("an empty path is not a place to write; give a file or folder name")
+    return text
+
+
+def positive_int_type(text) -> int:
+    try:
+        value = int(text)
+    except ValueError:
+        raise _argparse_error(f"expected an integer, got {text!r}") from None
+    if value < 1:
+        raise _argparse_error(f"must be an integer >= 1, got {value}")
+    return value
+
+
+def _duration_text(seconds: float) -> str:
+    for unit, size in (("days", 86400.0), ("h", 3600.0), ("min", 60.0)):
+        if seconds >= size:
+            return f"{seconds / size:.3g} {unit}"
+    return f"{seconds:.3g} s"
+
+
+def check_work(what: str, swims: float, steps_per_swim: float, *, memory_bytes: float = 0.0,
+               limit_s: float = MAX_ESTIMATE_S) -> None:
+    """Refuse, before any compile, work this machine cannot finish: an estimated run time over
+    ``limit_s`` or memory over half of the machine's.  The message gives the estimate."""
+    rate = SINGLE_STEPS_PER_S if swims <= 1 else BATCH_STEPS_PER_S
+    estimate = swims * steps_per_swim / rate
+    if estimate > limit_s:
+        raise UsageError(f"{what} is {swims:.3g} swim(s) × {steps_per_swim:.3g} steps, about {_duration_text(estimate)} "
+                         f"on two CPU cores (at {rate:.2g} steps/s); refused as over {_duration_text(limit_s)}")
+    try:
+        ram = os.sysconf("SC_PHYS_PAGES") * os.sysconf("SC_PAGE_SIZE")
+    except (ValueError, OSError, AttributeError):  # not POSIX: no memory check
+        return
+    if memory_bytes > 0.5 * ram:
+        raise UsageError(f"{what} needs about {memory_bytes / 2**30:.3g} GiB of memory, over half of this machine's "
+                         f"{ram / 2**30:.3g} GiB; refused")
+
+
 def add_model_args(parser) -> None:
     """Add the model flags (Table I presets and the Eq. 1/Eq. 7 coefficients)."""
     m = parser.add_argument_group("model")
-    m.add_argument("--noa", type=int, default=4, help="number of actuators NoA >= 1 (default 4)")
+    m.add_argument("--noa", type=noa_type, default=4, help=f"number of actuators NoA, 1..{MAX_CLI_NOA} (default 4)")
     m.add_argument("--stiffness", default="H",
                    help="H, M, L (Table I) or the normalised stiffness K̂b in N·mm/rad (default H)")
     m.add_argument("--hm", default=None,
@@ -69,20 +153,24 @@ def add_gait_args(parser) -> None:
     ph.add_argument("--phase-lag", type=float, default=None,
                     help=f"one phase lag per joint in cycles: Ψ_j = -(j-1)·lag mod 1 (default {DEFAULT_PHASE_LAG})")
     g.add_argument("--frequency", type=float, default=DEFAULT_FREQUENCY,
-                   help=f"input frequency f, Hz (default {DEFAULT_FREQUENCY})")
+                   help=f"input frequency f, Hz, > 0 and resolved by at least 10 steps of --dt per cycle "
+                        f"(default {DEFAULT_FREQUENCY})")
 
 
 def add_integration_args(parser, *, save_every: bool = True) -> None:
     """Add the integration flags (defaults: :class:`~mubot_jax.physics.rollout.SimOptions`)."""
     s = parser.add_argument_group("integration")
     s.add_argument("--duration", type=float, default=_OPTS.duration,
-                   help=f"swim length, s (default {_OPTS.duration:g}, the paper's)")
+                   help=f"swim length, s, a whole number of --dt steps; work estimated over 24 h is refused "
+                        f"(default {_OPTS.duration:g}, the paper's)")
     s.add_argument("--window", type=float, default=_OPTS.window,
-                   help=f"reward window at the end of the swim, s (default {_OPTS.window:g}, the paper's)")
-    s.add_argument("--dt", type=float, default=_OPTS.dt, help=f"time step, s (default {_OPTS.dt:g})")
+                   help=f"reward window at the end of the swim, s, 0 < window <= duration (default {_OPTS.window:g}, "
+                        "the paper's)")
+    s.add_argument("--dt", type=float, default=_OPTS.dt, help=f"time step, s, > 0 (default {_OPTS.dt:g}, "
+                   "docs/convergence.md)")
     if save_every:
-        s.add_argument("--save-every", type=int, default=_OPTS.save_every,
-                       help=f"steps between stored samples (default {_OPTS.save_every})")
+        s.add_argument("--save-every", type=positive_int_type, default=_OPTS.save_every,
+                       help=f"steps between stored samples, >= 1 (default {_OPTS.save_every})")
 
 
 def _float_pair(text):
@@ -182,9 +270,18 @@ def build_options(args) -> SimOptions:
 
 
 def build(args):
-    """Namespace → ``(model, gait, options, labels)``; UsageError/ValueError on bad input."""
+    """Namespace → ``(model, gait, options, labels)``, checked to be one swim this machine can
+    simulate (resolution of the drive, run time, memory); UsageError/ValueError on bad input."""
+    from ..physics.integrate import check_resolution
+
     model, labels = build_model(args)
-    return model, build_gait(args, model.noa), build_options(args), labels
+    gait, options = build_gait(args, model.noa), build_options(args)
+    check_resolution(float(gait.frequency), options.dt, "--frequency")
+    samples = options.n_steps // options.save_every + 1
+    # stored samples: q, qd (NoA+4 each), com (2), the polyline (NoA+3 points × 2), float64 on the host
+    check_work("this swim", 1, options.n_steps, limit_s=MAX_SWIM_ESTIMATE_S,
+               memory_bytes=samples * 8 * (2 * (model.noa + 4) + 2 + 2 * (model.noa + 3)) * 3)
+    return model, gait, options, labels
 
 
 def describe(model, gait, options, labels) -> list[str]:
@@ -220,13 +317,32 @@ def check_out_path(path: str, suffixes: tuple[str, ...], flag: str = "--out") ->
         raise UsageError(f"{flag}: {path!r} is a folder; give a file name")
     if not os.access(parent, os.W_OK):
         raise UsageError(f"{flag}: folder {parent!r} is not writable")
+    probe_writable(parent, flag)
     return path
 
 
+def probe_writable(folder: str, flag: str = "--out") -> None:
+    """Create and delete a temp file in ``folder``: the one writability test that cannot be fooled
+    (``os.access`` says yes to root under ``/proc``, on read-only mounts and on full disks)."""
+    import tempfile
+
+    try:
+        fd, name = tempfile.mkstemp(prefix=".mubot-jax-probe.", dir=folder)
+        os.close(fd)
+        os.unlink(name)
+    except OSError as exc:
+        raise UsageError(f"{flag}: cannot write in {folder!r}: {exc.strerror or exc}") from None
+
+
 def save_npz(path, model, gait, options, labels, traj, points, speed_m_s) -> None:
-    """Write the documented trajectory file (see README, "The .npz file")."""
+    """Write the documented trajectory file (see README, "The .npz file"), atomically."""
+    import io
+
+    from ..study.io import atomic_write_bytes
+
+    buf = io.BytesIO()
     np.savez_compressed(
-        path,
+        buf,
         t=np.asarray(traj.t), q=np.asarray(traj.q), qd=np.asarray(traj.qd), com=np.asarray(traj.com),
         points=np.asarray(points),
         noa=np.int64(model.noa),
@@ -243,6 +359,7 @@ def save_npz(path, model, gait, options, labels, traj, points, speed_m_s) -> Non
         save_every=np.int64(options.save_every),
         speed_m_s=np.float64(speed_m_s), body_length_m=np.float64(model.body_length),
     )
+    atomic_write_bytes(path, buf.getvalue())
 
 
 def load_npz(path) -> dict:
@@ -258,4 +375,16 @@ def load_npz(path) -> dict:
                            "speed_m_s", "body_length_m") if k not in out]
     if missing:
         raise UsageError(f"{path!r} is not a mubot-jax trajectory file (missing {', '.join(missing)})")
+    t, points, com = out["t"], out["points"], out["com"]
+    if t.ndim != 1 or len(t) < 1:
+        raise UsageError(f"{path!r} holds no samples (t has shape {t.shape})")
+    if points.ndim != 3 or points.shape[0] != len(t) or points.shape[1] < 3 or points.shape[2] != 2 \
+            or com.shape != (len(t), 2):
+        raise UsageError(f"{path!r} has points of shape {points.shape} and com {com.shape}; a trajectory of "
+                         f"{len(t)} samples needs ({len(t)}, NoA+3, 2) and ({len(t)}, 2)")
+    for k in ("noa", "frequency", "speed_m_s", "body_length_m"):
+        if out[k].shape != ():
+            raise UsageError(f"{path!r}: {k} must be a single value, got shape {out[k].shape}")
+    if not (np.isfinite(out["body_length_m"]) and float(out["body_length_m"]) > 0):
+        raise UsageError(f"{path!r}: body_length_m must be > 0 m, got {float(out['body_length_m'])!r}")
     return out

@@ -13,9 +13,7 @@ Example::
 
 from __future__ import annotations
 
-import json
 import math
-import os
 import sys
 
 from . import UsageError, flags
@@ -36,12 +34,12 @@ def register(subparsers) -> None:
     flags.add_integration_args(p, save_every=False)
     b = p.add_argument_group("gait bounds (both methods)")
     flags.add_bounds_args(b)
-    p.add_argument("--steps", type=int, default=None,
+    p.add_argument("--steps", type=flags.positive_int_type, default=None,
                    help=f"EPHE updates (default {ps.DEFAULT_UPDATES}) or gradient steps (default {ga.DEFAULT_STEPS})")
-    p.add_argument("--restarts", type=int, default=None,
+    p.add_argument("--restarts", type=flags.positive_int_type, default=None,
                    help=f"independent searches / gradient restarts (default {ps.DEFAULT_RESTARTS} for ephe, "
                         f"{ga.DEFAULT_RESTARTS} for grad)")
-    p.add_argument("--seed", type=int, default=0, help="PRNG seed (default 0)")
+    p.add_argument("--seed", type=flags.seed_type, default=0, help="PRNG seed, 0..4294967295 (default 0)")
     g = p.add_argument_group("gradient ascent (--method grad)")
     g.add_argument("--optimizer", default="adam", help=f"optax optimiser: {', '.join(ga.OPTIMIZERS)} (default adam)")
     g.add_argument("--lr", type=float, default=ga.DEFAULT_LEARNING_RATE,
@@ -51,20 +49,43 @@ def register(subparsers) -> None:
                    help="how reverse mode runs: adjoint (batched discrete adjoint, stores the states; default), "
                         "chunks (√N checkpointing) or none (stores every step)")
     e = p.add_argument_group("EPHE (--method ephe)")
-    e.add_argument("--rollouts", type=int, default=ephe.DEFAULT_ROLLOUTS,
+    e.add_argument("--rollouts", type=flags.positive_int_type, default=ephe.DEFAULT_ROLLOUTS,
                    help=f"rollouts per update M (default {ephe.DEFAULT_ROLLOUTS})")
-    e.add_argument("--elite", type=int, default=None, help="best rollouts used K (default M/2)")
-    p.add_argument("--out", default=None, metavar="BEST.json", help="write the best gait and the curve here")
+    e.add_argument("--elite", type=flags.positive_int_type, default=None, help="best rollouts used K, 1..M (default M/2)")
+    p.add_argument("--out", default=None, metavar="BEST.json", type=flags.path_type,
+                   help="write the best gait and the curve here")
     p.set_defaults(func=run)
+
+
+def _check_work(args) -> None:
+    """Refuse, before compiling, a run this machine cannot finish (time or memory), and a drive the
+    step cannot resolve."""
+    from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from ..physics.integrate import check_resolution
+
+    options = flags.build_options(args)
+    noa, n = args.noa, options.n_steps
+    band = flags.bounds_from_args(args)
+    check_resolution(band.get("frequency_max", ephe.FREQUENCY_MAX), options.dt, "the top of --frequency-band")
+    if args.method == "ephe":
+        steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
+        restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
+        batch = restarts * args.rollouts
+        # one update holds every rollout's state, model and gait on the device (a few kB each)
+        flags.check_work("this EPHE run", batch * steps, n, memory_bytes=batch * 4096.0)
+    else:
+        steps = ga.DEFAULT_STEPS if args.steps is None else args.steps
+        restarts = ga.DEFAULT_RESTARTS if args.restarts is None else args.restarts
+        # reverse mode stores every step's state of every restart (2·(NoA+4) floats), and costs about
+        # three forward swims per gradient
+        flags.check_work("this gradient ascent", 3 * restarts * (steps + 1), n,
+                         memory_bytes=restarts * n * 2 * (noa + 4) * 8.0 * 2)
 
 
 def run(args) -> int:
     if args.out is not None:
-        if os.path.splitext(args.out)[1].lower() != ".json":
-            raise UsageError(f"--out must end in .json, got {args.out!r}")
-        parent = os.path.dirname(os.path.abspath(args.out))
-        if not os.path.isdir(parent):
-            raise UsageError(f"--out: folder {parent!r} does not exist")
+        flags.check_out_path(args.out, (".json",))
+    _check_work(args)
 
     import jax
 
@@ -124,8 +145,9 @@ def run(args) -> int:
             "dt": args.dt, "best_reward_m_s": best, "best_reward_bl_s": best / bl, "gait": gd,
             "best_curve_m_s": [float(x) for x in res.best_curve], **extra,
         }
-        with open(args.out, "w") as f:
-            json.dump(doc, f, indent=2)
+        from ..study.io import atomic_write_json
+
+        atomic_write_json(args.out, doc)
         print(f"wrote {args.out}")
     if not math.isfinite(best):
         print("mubot-jax optimize: error: no finite reward was found", file=sys.stderr)

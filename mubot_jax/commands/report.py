@@ -2,13 +2,15 @@
 
 from __future__ import annotations
 
+from .flags import path_type
+
 
 def register(subparsers):
     p = subparsers.add_parser("report", help="redraw figures + summary.md of a sweep results folder",
                               description="Redraw Figs. 4-7, summary.md and the claims scorecard (scorecard.json, "
                               "figures/scorecard.png; rules in docs/scorecard.md) from DIR/cases/*.json (no simulation); "
                               "prints the scorecard.")
-    p.add_argument("dir", help="results folder written by `mubot-jax sweep`")
+    p.add_argument("dir", type=path_type, help="results folder written by `mubot-jax sweep`")
     p.set_defaults(func=run)
 
 

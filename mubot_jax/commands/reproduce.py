@@ -5,6 +5,7 @@ paper's fastest case (docs/reproduction.md)."""
 from __future__ import annotations
 
 from . import UsageError
+from .flags import path_type
 
 
 def register(subparsers):
@@ -19,7 +20,7 @@ def register(subparsers):
         "so rerunning continues. Each variant costs a few full sweeps; then the controlled experiments "
         "(one model field changed at the default model's fitted cap) behind the claims it misses.",
     )
-    p.add_argument("--out", default="results/reproduction", help="output folder (default results/reproduction)")
+    p.add_argument("--out", default="results/reproduction", type=path_type, help="output folder (default results/reproduction)")
     from ..study.experiments import EXPERIMENT_KEYS
 
     p.add_argument("--only", default=None,

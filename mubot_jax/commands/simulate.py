@@ -22,7 +22,7 @@ def register(subparsers) -> None:
                     "centre of mass over the last --window seconds) in cm/s and BL/s.",
     )
     flags.add_model_gait_args(p)
-    p.add_argument("--out", default=None, metavar="FILE.npz",
+    p.add_argument("--out", default=None, metavar="FILE.npz", type=flags.path_type,
                    help="write t, q, qd, com, points and the model/gait metadata to this .npz file")
     p.set_defaults(func=run)
 

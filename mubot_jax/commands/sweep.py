@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
+import sys
 
 from . import UsageError
-from .flags import add_bounds_args, bounds_from_args
+from .flags import add_bounds_args, bounds_from_args, check_work, path_type, seed_type
 
 
 DEFAULT_OUT = "results/sweep"
@@ -29,7 +30,8 @@ def register(subparsers):
         help="EPHE gait optimisation over the Table I cases (paper protocol by default)",
         description="Optimise gaits with EPHE for NoA × stiffness × HM cases. Default: the paper's 36 cases, "
         "3 repeats, 40 updates × 50 rollouts (best 25), 6 s swims, reward on the last 2 s. "
-        "Rerunning the same command continues an interrupted run; a folder made with other settings is refused.",
+        "Rerunning the same command continues an interrupted run; a folder made with other settings is refused. "
+        "Work estimated at over a day on two cores is refused up front (docs/reliability.md).",
     )
     from ..study.sweep import SweepSettings
 
@@ -41,14 +43,14 @@ def register(subparsers):
     p.add_argument("--noa", type=_int_list, help=f"NoA values, e.g. 2,4 (default {show(d.noa)})")
     p.add_argument("--stiffness", type=_str_list, help=f"stiffness presets, e.g. H,M (default {show(d.stiffness)})")
     p.add_argument("--hm", type=_str_list, help=f"hydrodynamic models, e.g. 3,4 or HM-3,HM-4 (default {show(d.hm)})")
-    p.add_argument("--repeats", type=int, help=f"independent searches per case (default {d.repeats})")
-    p.add_argument("--updates", type=int, help=f"EPHE updates (default {d.updates})")
-    p.add_argument("--rollouts", type=int, help=f"rollouts per update M (default {d.rollouts})")
-    p.add_argument("--elite", type=int, help=f"best rollouts used per update K (default {d.elite}; M/2 with --rollouts)")
-    p.add_argument("--duration", type=float, help=f"swim length, s (default {show(d.duration)})")
-    p.add_argument("--window", type=float, help=f"reward window at the end of the swim, s (default {show(d.window)})")
-    p.add_argument("--dt", type=float, help=f"integration step, s (default {show(d.dt)}, docs/convergence.md)")
-    p.add_argument("--seed", type=int, help=f"PRNG seed (default {d.seed})")
+    p.add_argument("--repeats", type=int, help=f"independent searches per case, >= 1 (default {d.repeats})")
+    p.add_argument("--updates", type=int, help=f"EPHE updates, >= 1 (default {d.updates})")
+    p.add_argument("--rollouts", type=int, help=f"rollouts per update M, >= 1 (default {d.rollouts})")
+    p.add_argument("--elite", type=int, help=f"best rollouts used per update K, 1..M (default {d.elite}; M/2 with --rollouts)")
+    p.add_argument("--duration", type=float, help=f"swim length, s, a whole number of --dt steps (default {show(d.duration)})")
+    p.add_argument("--window", type=float, help=f"reward window at the end of the swim, s, <= --duration (default {show(d.window)})")
+    p.add_argument("--dt", type=float, help=f"integration step, s, > 0 and <= 1/(10·FMAX) (default {show(d.dt)}, docs/convergence.md)")
+    p.add_argument("--seed", type=seed_type, help=f"PRNG seed, 0..4294967295 (default {d.seed})")
     p.add_argument("--resistance", type=float,
                    help=f"coil resistance R, ohm (default {show(d.resistance)}, docs/calibration.md)")
     from ..study.protocol import PRESSURE_PLANES, STIFFNESS_SCALES
@@ -66,7 +68,7 @@ def register(subparsers):
     p.add_argument("--fin-stiffness-ratio", type=float,
                    help=f"fin-joint spring over body spring, Γ(N+1) of Eq. 12 (default {show(d.fin_stiffness_ratio)})")
     add_bounds_args(p)
-    p.add_argument("--out", default=None,
+    p.add_argument("--out", default=None, type=path_type,
                    help=f"results folder (default {DEFAULT_OUT}; {QUICK_OUT} with --quick, so a smoke run never "
                    "blocks the full one)")
     p.add_argument("--quick", action="store_true",
@@ -103,10 +105,23 @@ def run(args) -> int:
         args.out = QUICK_OUT if args.quick else DEFAULT_OUT
     if args.stop_after_updates is not None and args.stop_after_updates < 0:
         raise UsageError("--stop-after-updates must be >= 0")
+    n_cases = len(settings.noa) * len(settings.cases())
+    check_work("this sweep", n_cases * settings.repeats * settings.rollouts * (settings.updates + 1),
+               settings.options().n_steps, memory_bytes=len(settings.cases()) * settings.repeats * settings.rollouts * 4096.0)
     res = run_sweep(settings, args.out, progress=not args.no_progress, stop_after_updates=args.stop_after_updates)
     if not res["complete"]:
         print(f"sweep stopped after {res['rollouts']} rollouts; rerun the same command to continue")
         return 3
+    missing = res["no_result"]
+    if len(missing) == n_cases:
+        # nothing to report: say so instead of drawing empty figures
+        print(f"mubot-jax sweep: error: none of the {n_cases} cases has a valid result (every rollout diverged "
+              f"or was invalid; try a smaller --dt or a lower --amplitude-max); see {args.out}/results.csv",
+              file=sys.stderr)
+        return 1
     res = write_report(args.out)
     print("\n".join(["Claims scorecard (docs/scorecard.md):", *markdown_table(res["scorecard"])]))
+    if missing:
+        print(f"warning: {len(missing)} of {n_cases} cases have no valid result (every rollout diverged): "
+              f"{', '.join(missing)}", file=sys.stderr)
     return 0

@@ -179,6 +179,7 @@ def init(key, config: EPHEConfig, dtype=None) -> EPHEState:
     Amplitude and frequency logits of η are ~ U(−r, r) with r = ``initial_mean_logit_range``;
     phases ~ U(0, 1) cycles.  σ = ``initial_sigma_logit`` on logits, ``initial_sigma_phase`` on phases.
     """
+    _check_key(key)
     dtype = dtype or jnp.result_type(float)
     d = config.dim
     pm = phase_mask(config.noa)
@@ -198,8 +199,25 @@ def init(key, config: EPHEConfig, dtype=None) -> EPHEState:
     )
 
 
+def _check_state(state: EPHEState, config: EPHEConfig) -> None:
+    """Shape checks at trace time (shapes are static, so these cost nothing inside ``jit``/``vmap``)."""
+    if not isinstance(state, EPHEState):
+        raise ValueError(f"state must be an EPHEState, got {type(state).__name__}")
+    if jnp.shape(state.mean) != (config.dim,) or jnp.shape(state.std) != (config.dim,):
+        raise ValueError(f"state.mean and state.std must have shape (2·NoA,) = ({config.dim},) for config.noa="
+                         f"{config.noa}, got {jnp.shape(state.mean)} and {jnp.shape(state.std)}")
+
+
+def _check_key(key) -> None:
+    if not (hasattr(key, "shape") and hasattr(key, "dtype")) or not (
+            jnp.issubdtype(key.dtype, jax.dtypes.prng_key) or (key.shape == (2,) and key.dtype == jnp.uint32)):
+        raise ValueError(f"key must be a JAX PRNG key (jax.random.PRNGKey(seed) or jax.random.key(seed)), got {key!r}")
+
+
 def ask(state: EPHEState, key, config: EPHEConfig):
     """Sample M unbounded parameter vectors ``z`` (M, 2·NoA) from N(η, diag σ²)."""
+    _check_state(state, config)
+    _check_key(key)
     eps = jax.random.normal(key, (config.rollouts, config.dim), state.mean.dtype)
     return state.mean + state.std * eps
 
@@ -244,8 +262,14 @@ def tell(state: EPHEState, z, rewards, config: EPHEConfig):
     Returns ``(new_state, info)`` with ``info`` a dict: ``mean_reward`` / ``max_reward`` over the
     valid rewards (NaN if none), ``n_invalid`` (this update), ``n_valid_elite``.
     """
+    _check_state(state, config)
     z = jnp.asarray(z)
+    if z.shape != (config.rollouts, config.dim):
+        raise ValueError(f"z must have shape (rollouts, 2·NoA) = ({config.rollouts}, {config.dim}), got {z.shape}")
     rewards = jnp.asarray(rewards, z.dtype)
+    if rewards.shape != (config.rollouts,):
+        raise ValueError(f"rewards must have shape (rollouts,) = ({config.rollouts},), one per sample of z, "
+                         f"got {rewards.shape}")
     finite = jnp.isfinite(rewards)
     n_invalid = jnp.sum(~finite).astype(jnp.int32)
     idx, w, valid, n_valid = elite_weights(rewards, config)

@@ -33,15 +33,35 @@ class Gait:
 
 
 def make_gait(amplitude, phase, frequency) -> Gait:
-    """Build and check a concrete gait; ``phase`` may have NoA or NoA−1 entries (Ψ_2..Ψ_NoA)."""
-    amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float))
-    phase = np.atleast_1d(np.asarray(phase, dtype=float))
+    """Build and check a concrete gait (Eq. 14).
+
+    Args:
+      amplitude: e_j, V: shape (NoA,) for one gait, or (B, NoA) for a batch of B gaits (any leading
+        batch shape ``...`` works: (..., NoA)); NoA >= 1.
+      phase: Ψ_j, cycles: shape (..., NoA), or (..., NoA−1) giving Ψ_2..Ψ_NoA (Ψ_1 = 0).
+      frequency: f, Hz, > 0: shape ``...`` (a scalar for one gait, (B,) for a batch).
+
+    ``ValueError`` naming the argument for a wrong shape, a non-number or a non-finite value.
+    """
+    arrays = {}
+    for name, v in (("amplitude", amplitude), ("phase", phase), ("frequency", frequency)):
+        try:
+            arrays[name] = np.asarray(v, dtype=float)
+        except (TypeError, ValueError):
+            raise ValueError(f"gait {name} must be numbers, got {v!r}") from None
+    amplitude, phase, frequency = (np.atleast_1d(arrays["amplitude"]), np.atleast_1d(arrays["phase"]),
+                                   arrays["frequency"])
     noa = amplitude.shape[-1]
+    if noa < 1:
+        raise ValueError("gait amplitude needs at least one actuator (shape (..., NoA) with NoA >= 1)")
     if phase.shape[-1] == noa - 1:
         phase = np.concatenate([np.zeros(phase.shape[:-1] + (1,)), phase], axis=-1)
     if phase.shape[-1] != noa:
         raise ValueError(f"phase must have NoA={noa} or NoA-1={noa - 1} entries, got {phase.shape[-1]}")
-    frequency = np.asarray(frequency, dtype=float)
+    batch = amplitude.shape[:-1]
+    if phase.shape[:-1] != batch or frequency.shape != batch:
+        raise ValueError(f"gait batch shapes differ: amplitude {amplitude.shape} and phase {phase.shape} need the "
+                         f"same leading shape, and frequency {frequency.shape} must be that leading shape {batch}")
     for name, v in (("amplitude", amplitude), ("phase", phase), ("frequency", frequency)):
         if not np.all(np.isfinite(v)):
             raise ValueError(f"gait {name} must be finite, got {v.tolist()!r}")
@@ -102,7 +122,10 @@ def vector_to_gait(gamma) -> Gait:
 
 
 def travelling_wave_gait(noa: int, amplitude: float = 3.0, frequency: float = 2.0, waves_per_segment: float = 0.25) -> Gait:
-    """A reasonable hand-made gait: equal amplitudes, phase lag ``waves_per_segment`` per joint."""
+    """A reasonable hand-made gait: equal amplitudes ``amplitude`` V at ``frequency`` Hz, phase lag
+    ``waves_per_segment`` cycles per joint."""
+    if not (isinstance(noa, (int, np.integer)) and not isinstance(noa, bool) and noa >= 1):
+        raise ValueError(f"noa must be an integer >= 1, got {noa!r}")
     phase = -waves_per_segment * np.arange(noa)
     return make_gait(np.full(noa, amplitude), phase % 1.0, frequency)
 

@@ -28,6 +28,10 @@ from .integrate import get_step
 from .model import LinkConstants, Model
 
 
+#: the most steps one swim may take: the integration loops count in int32
+MAX_STEPS = 2**31 - 1
+
+
 @dataclasses.dataclass(frozen=True)
 class SimOptions:
     """Static integration settings (hashable; a change recompiles).
@@ -59,6 +63,9 @@ class SimOptions:
             raise ValueError(f"window ({self.window} s) must not exceed duration ({self.duration} s)")
         if not (isinstance(self.save_every, int) and self.save_every >= 1):
             raise ValueError(f"save_every must be an integer >= 1, got {self.save_every!r}")
+        if self.duration / self.dt > MAX_STEPS:
+            raise ValueError(f"duration/dt = {self.duration:g}/{self.dt:g} = {self.duration / self.dt:.3g} steps; a swim "
+                             f"takes at most {MAX_STEPS} (the loop counter is a 32-bit integer)")
         get_step(self.method)  # validates the name
 
     @property
@@ -174,7 +181,24 @@ def _advance(f, step, y, t0, dt, n_steps):
     return jax.lax.fori_loop(0, n_steps, body, y)
 
 
+def check_swimmer(model, gait, options) -> None:
+    """The single-swimmer API's edge check (shapes are static: free inside ``jit`` and ``vmap``,
+    where they are the per-swimmer shapes): ``ValueError`` naming what does not fit."""
+    if not isinstance(model, Model):
+        raise ValueError(f"model must be a mubot_jax Model (make_model), got {type(model).__name__}")
+    if not isinstance(gait, Gait):
+        raise ValueError(f"gait must be a mubot_jax Gait (make_gait), got {type(gait).__name__}")
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
+    shapes = (np.shape(gait.amplitude), np.shape(gait.phase), np.shape(gait.frequency))
+    if shapes != ((model.noa,), (model.noa,), ()):
+        raise ValueError(f"one swimmer needs a gait for its NoA={model.noa} actuators: amplitude and phase of shape "
+                         f"({model.noa},) and a scalar frequency, got {shapes[0]}, {shapes[1]}, {shapes[2]} (a batch "
+                         "of gaits goes to batch_rewards, or vmap this function)")
+
+
 def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None = None) -> Trajectory:
+    check_swimmer(model, gait, options)
     params = dynamics.step_params(model, gait)
     f = vector_field(params)
     step = get_step(options.method)
@@ -195,6 +219,7 @@ def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None
 
 
 def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None = None):
+    check_swimmer(model, gait, options)
     params = dynamics.step_params(model, gait)
     f = vector_field(params)
     step = get_step(options.method)

@@ -47,6 +47,30 @@ def running_speed(t, com, period: float) -> np.ndarray:
     return out
 
 
+#: frame rates a movie can hold: GIF stores frame durations in 10-ms units in 16 bits
+FPS_RANGE = (0.1, 100.0)
+#: the largest frame side in pixels (a 6 in × 4 in figure at 1000 dpi)
+MAX_FRAME_PIXELS = 6000
+
+
+def check_fps(fps) -> float:
+    """``fps`` as a float within :data:`FPS_RANGE`, or ``ValueError`` saying the range."""
+    lo, hi = FPS_RANGE
+    if isinstance(fps, bool) or not isinstance(fps, (int, float, np.number)) or not lo <= fps <= hi:
+        raise ValueError(f"fps must be a number of frames per second in {lo:g}..{hi:g}, got {fps!r}")
+    return float(fps)
+
+
+def check_dpi(dpi, size=(6.0, 4.0)) -> int:
+    """``dpi`` as an int giving frames of at least 60 and at most :data:`MAX_FRAME_PIXELS` pixels
+    a side, or ``ValueError`` saying the range."""
+    lo, hi = 10, int(MAX_FRAME_PIXELS // max(size))
+    if isinstance(dpi, bool) or not isinstance(dpi, (int, np.integer)) or not lo <= dpi <= hi:
+        raise ValueError(f"dpi must be an integer in {lo}..{hi} (frames of at most {MAX_FRAME_PIXELS} px a side), "
+                         f"got {dpi!r}")
+    return int(dpi)
+
+
 def render(t, points, com, path, *, fps: float | None = None, frequency: float | None = None,
            body_length: float | None = None, title: str | None = None, speed: float | None = None,
            progress: bool = True, dpi: int = 100, size=(6.0, 4.0)) -> str:
@@ -77,16 +101,21 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
     points = np.asarray(points, dtype=float)
     com = np.asarray(com, dtype=float)
     n = len(t)
-    if n < 1 or points.shape[0] != n or com.shape[0] != n or points.ndim != 3 or points.shape[1] < 3:
-        raise ValueError(f"animation needs t (T,), points (T, >=3, 2) and com (T, 2); got "
+    if (t.ndim != 1 or n < 1 or points.ndim != 3 or points.shape[0] != n or points.shape[1] < 3
+            or points.shape[2] != 2 or com.shape != (n, 2)):
+        raise ValueError(f"animation needs t (T,), points (T, >=3, 2) and com (T, 2) with T >= 1; got "
                          f"{t.shape}, {points.shape}, {com.shape}")
-    if fps is None:
-        fps = 1.0 / (t[1] - t[0]) if n > 1 and t[1] > t[0] else 25.0
-    if not (np.isfinite(fps) and fps > 0):
-        raise ValueError(f"fps must be > 0, got {fps!r}")
+    if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
+        raise ValueError("animation needs finite, increasing sample times t")
+    if fps is None:  # real time, as far as a movie can show it
+        fps = float(np.clip(1.0 / (t[1] - t[0]), *FPS_RANGE)) if n > 1 else 25.0
+    fps = check_fps(fps)
+    dpi = check_dpi(dpi, size)
     writer = movie_writer(path, fps)  # fail early (ffmpeg missing, bad suffix) before drawing
     if body_length is None:
         body_length = float(np.sum(np.linalg.norm(np.diff(points[0], axis=0), axis=-1)))
+    if not (np.isfinite(body_length) and body_length > 0):
+        raise ValueError(f"body_length must be a finite length > 0 m, got {body_length!r}")
     period = 1.0 / frequency if frequency else 1.0
     vel = running_speed(t, com, period)
     finite = np.isfinite(points).all(axis=(1, 2)) & np.isfinite(com).all(axis=1)
@@ -132,8 +161,19 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
 
     anim = manim.FuncAnimation(fig, draw, frames=n, blit=False, repeat=False)
     bar = tqdm(total=n, desc=f"rendering {os.path.basename(path)}", unit="frame", disable=not progress)
+    # written under a temp name beside the target and renamed when complete, like every results
+    # file: an interrupted or failed render never leaves a truncated movie under the real name
+    folder, name = os.path.split(os.path.abspath(path))
+    tmp = os.path.join(folder, f".{name}.{os.getpid()}.partial{os.path.splitext(name)[1]}")
     try:
-        anim.save(path, writer=writer, dpi=dpi, progress_callback=lambda i, total: bar.update(1))
+        anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, total: bar.update(1))
+        os.replace(tmp, path)
+    except BaseException as exc:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        if isinstance(exc, OSError) and not exc.filename:
+            raise OSError(exc.errno, exc.strerror or str(exc), path) from exc
+        raise
     finally:
         bar.close()
     return path

@@ -26,14 +26,15 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 import numpy as np
 
-from .io import atomic_write_bytes, atomic_write_json, ensure_folder
+from .io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .report import load_cases, write_report
-from .sweep import SweepSettings, run_sweep
+from .sweep import SweepSettings, read_case, run_sweep
 
 #: voltage caps tried by the fit, V
 FIT_GRID_V = (2.0, 2.5, 3.0, 3.5, 4.0, 5.0)
@@ -109,8 +110,7 @@ def spearman(a, b) -> float:
 
 def case_speed(out: Path, noa, stiffness, hm) -> dict:
     """The best-repeat speeds (cm/s, BL/s; None if diverged) and frequency of one case of a sweep folder."""
-    rec = json.loads((out / "cases" / f"{case_name(noa, stiffness, hm)}.json").read_text())
-    s = rec["summary"]
+    s = read_case(out / "cases" / f"{case_name(noa, stiffness, hm)}.json")["summary"]
     return {"speed_cm_s": s["speed_cm_s"], "speed_cm_s_mean": s["speed_cm_s_mean"],
             "speed_BL_s": s["speed_BL_s"], "frequency_Hz": s["frequency_Hz"]}
 
@@ -345,13 +345,21 @@ def run_calibration(base: SweepSettings, out="results/calibration", *, fit: bool
     first one run is the reference of the rank correlations).
     """
     out = ensure_folder(out)
+    with folder_lock(out):
+        return _calibrate_locked(base, out, fit, sensitivity, grid, case, target_cm_s, progress, only)
+
+
+def _calibrate_locked(base, out, fit, sensitivity, grid, case, target_cm_s, progress, only) -> dict:
     res = {"fit": None, "sensitivity": {}}
     previous = out / "calibration.json"
     if previous.is_file():  # keep the step not rerun now
         try:
-            res.update(json.loads(previous.read_text()))
-        except (OSError, json.JSONDecodeError):
-            pass
+            old = read_json(previous, "calibration record")
+            if not isinstance(old, dict):
+                raise DamagedFile(f"{previous} does not hold a calibration record")
+            res.update({k: old[k] for k in ("fit", "sensitivity") if k in old})
+        except DamagedFile as exc:  # its steps are resumable sweep folders: recomputing it is safe
+            print(f"{exc}; its results are recomputed from the sweep folders", file=sys.stderr)
     if fit:
         res["fit"] = fit_amplitude_cap(base, out / "fit", grid=grid, case=case, target_cm_s=target_cm_s,
                                        progress=progress)

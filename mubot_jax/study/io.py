@@ -6,17 +6,26 @@ renamed over the target, so a crash or a kill leaves either the old file or the 
 
 from __future__ import annotations
 
+import contextlib
 import csv
 import io
 import json
 import math
 import os
 import re
+import socket
 import tempfile
 import time
 from pathlib import Path
 
 import numpy as np
+
+
+def _umask() -> int:
+    """The process's umask (read by setting it and putting it back: POSIX has no getter)."""
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
 
 
 def atomic_write_bytes(path, data: bytes) -> None:
@@ -25,16 +34,21 @@ def atomic_write_bytes(path, data: bytes) -> None:
     path.parent.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
     try:
+        # mkstemp makes the file 0600; a results file gets the mode any tool would give it (0666 less
+        # the user's umask), so that sharing a results folder works as the user set it up
+        os.fchmod(fd, 0o666 & ~_umask())
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
         os.replace(tmp, path)
-    except BaseException:
+    except BaseException as exc:
         try:
             os.unlink(tmp)
         except FileNotFoundError:
             pass
+        if isinstance(exc, OSError) and not exc.filename:  # e.g. ENOSPC from write(): name the target
+            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
         raise
     try:  # make the rename durable
         dfd = os.open(path.parent, os.O_RDONLY)
@@ -88,9 +102,101 @@ def ensure_folder(path) -> Path:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ValueError(f"cannot create the folder {path}: {exc.strerror or exc}") from None
-    if not os.access(path, os.W_OK):
-        raise ValueError(f"the folder {path} is not writable; give another --out")
+    try:  # os.access says yes to root on read-only mounts: try it
+        fd, probe = tempfile.mkstemp(prefix=".mubot-jax-probe.", dir=path)
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"cannot write in the folder {path}: {exc.strerror or exc}; give another --out") from None
     return path
+
+
+class DamagedFile(ValueError):
+    """A file the package wrote earlier and reads back is unreadable or inconsistent (truncated,
+    edited, of another kind).  The message names the file, what is wrong, and what to do."""
+
+
+def read_json(path, what: str = "file") -> object:
+    """The JSON value in ``path``; :class:`DamagedFile` naming the file when it is not a readable
+    JSON file (a folder in its place, empty, truncated, not UTF-8, not JSON)."""
+    path = Path(path)
+    if path.is_dir():
+        raise DamagedFile(f"{path} is a folder, not a {what}")
+    try:
+        text = path.read_bytes().decode("utf-8")
+    except FileNotFoundError:
+        raise
+    except (OSError, UnicodeDecodeError) as exc:
+        raise DamagedFile(f"{path}: cannot read this {what} ({exc})") from None
+    if not text.strip():
+        raise DamagedFile(f"{path} is empty; it should hold a {what}")
+    try:
+        return json.loads(text)
+    except json.JSONDecodeError as exc:
+        raise DamagedFile(f"{path} is not valid JSON ({exc}); it should hold a {what}") from None
+
+
+#: the lock file of a results folder (hidden; holds the pid and host of the run that owns it)
+LOCK_NAME = ".mubot-jax.lock"
+
+
+class FolderBusy(ValueError):
+    """Another run holds the results folder."""
+
+
+@contextlib.contextmanager
+def folder_lock(folder):
+    """Hold an exclusive lock on the results folder ``folder`` for the block, or raise
+    :class:`FolderBusy` naming the run that holds it.
+
+    The lock is ``flock`` on :data:`LOCK_NAME`: the kernel releases it when its holder exits, is
+    killed or crashes, so a lock file left behind by a dead run is never stale — the next run simply
+    takes it (the pid in the file only tells a user who holds a live lock).  The file is removed on
+    release, so a finished run leaves the folder as it found it; a lock taken on a file that was
+    removed meanwhile is retaken on the new one (the inode check).  Where ``fcntl`` does not exist
+    (Windows) the block runs unlocked.
+    """
+    try:
+        import fcntl
+    except ImportError:  # pragma: no cover - not POSIX
+        yield
+        return
+    path = Path(folder) / LOCK_NAME
+    for _ in range(100):
+        fd = os.open(path, os.O_RDWR | os.O_CREAT, 0o666 & ~_umask())
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            holder = os.pread(fd, 200, 0).decode(errors="replace").split()
+            os.close(fd)
+            who = f"pid {holder[0]} on {holder[1]}" if len(holder) >= 2 else "another process"
+            raise FolderBusy(f"{folder} is in use by another mubot-jax run ({who}); wait for it to finish "
+                             "or give another --out") from None
+        try:
+            same = os.fstat(fd).st_ino == os.stat(path).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            break
+        os.close(fd)  # the file was removed by the previous holder's release: lock the new one
+    else:  # pragma: no cover - would need 100 releases racing this one
+        raise FolderBusy(f"{folder}: could not take the folder lock; try again")
+    try:
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()} {socket.gethostname()}\n".encode(), 0)
+        yield
+    finally:
+        try:
+            os.unlink(path)  # while still locked: nobody else can be holding this inode
+        except OSError:
+            pass
+        os.close(fd)  # releases the lock
+
+
+def is_own_bookkeeping(path) -> bool:
+    """True for the files the package keeps in a results folder besides results: temp files of
+    atomic writes and the folder lock."""
+    return is_temp_file(path) or Path(path).name == LOCK_NAME
 
 
 def json_ready(x):

@@ -23,6 +23,8 @@ import dataclasses
 import math
 from typing import Any, Mapping
 
+import numpy as np
+
 from ..physics.model import (
     COIL_RESISTANCE,
     DEFAULT_PRESSURE_PLANES,
@@ -225,6 +227,12 @@ def make_model(
         ca0, cp0 = ca, cp
     ca = ca0 if ca is None else ca
     cp = cp0 if cp is None else cp
+    # make_model builds ONE model: every number is a real scalar (batches are stack_models' job)
+    for name, value in (("ca", ca), ("cp", cp), ("cf", cf), ("cd", cd), ("ar", ar), *overrides.items()):
+        if name in ("pressure_planes", "n_quad"):
+            continue
+        if isinstance(value, bool) or not isinstance(value, (int, float, np.integer, np.floating)):
+            raise ValueError(f"{name} must be a real number (one model: a scalar), got {value!r}")
     if not (isinstance(ar, (int, float)) and math.isfinite(ar) and ar > 0):
         raise ValueError(f"ar must be a finite number > 0, got {ar!r}")
     depth = overrides.pop("segment_depth", SEGMENT_DEPTH)

@@ -16,6 +16,7 @@ from ..physics.diagnostics import MECHANISMS
 from .io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figure
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
+from .sweep import read_case
 
 MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "o", "HM-4": "o"}
 #: The heading of summary.md's last section (everything above it predates the scorecard).
@@ -27,7 +28,7 @@ def load_cases(out) -> list:
     files = sorted((out / "cases").glob("*.json"))
     if not files:
         raise FileNotFoundError(f"no case results in {out / 'cases'} (run `mubot-jax sweep --out {out}` first)")
-    cases = [json.loads(f.read_text()) for f in files]
+    cases = [read_case(f) for f in files]  # each checked: a damaged record is named, not a KeyError
     key = lambda c: (c["case"]["noa"], STIFFNESS_ORDER.index(c["case"]["stiffness"]), HM_ORDER.index(c["case"]["hm"]))
     return sorted(cases, key=key)
 

@@ -22,12 +22,13 @@ from __future__ import annotations
 import dataclasses
 import json
 import math
+import sys
 from pathlib import Path
 
 from .calibration import case_speed_cm_s, fit_cap_bracketing
 from .experiments import EXPERIMENT_KEYS, run_experiments
 from .experiments import markdown as experiments_markdown
-from .io import atomic_write_bytes, atomic_write_json, ensure_folder
+from .io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
 from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
 from .scorecard import CLAIMS
@@ -148,7 +149,12 @@ def run_reproduction(base: SweepSettings = SweepSettings(), out="results/reprodu
     wanted_exp = [k for k in EXPERIMENT_KEYS if k in names]
     if wanted_exp:
         names.add("default")
-    ensure_folder(out)
+    out = ensure_folder(out)
+    with folder_lock(out):
+        return _reproduce_locked(base, out, names, wanted_exp, progress, command)
+
+
+def _reproduce_locked(base, out, names, wanted_exp, progress, command) -> dict:
     rows = {}
     for key, (label, changes) in VARIANTS.items():
         if key in names:
@@ -162,10 +168,15 @@ def run_reproduction(base: SweepSettings = SweepSettings(), out="results/reprodu
     # a subset run keeps what earlier runs into this folder found for the rest (same folders, same
     # settings), so the report always shows the whole study that exists
     previous = {}
-    try:
-        previous = json.loads((out / "reproduction.json").read_text())
-    except (OSError, ValueError):
-        pass
+    if (out / "reproduction.json").exists():
+        try:
+            previous = read_json(out / "reproduction.json", "reproduction record")
+            if not isinstance(previous, dict):
+                raise DamagedFile(f"{out / 'reproduction.json'} does not hold a reproduction record")
+        except DamagedFile as exc:  # every row is a resumable sweep folder: rerunning rebuilds it
+            print(f"{exc}; only the rows run now are kept (rerun without --only to rebuild the rest)",
+                  file=sys.stderr)
+            previous = {}
     rows = {k: rows[k] if k in rows else previous[k] for k in VARIANTS
             if k in rows or isinstance(previous.get(k), dict) and "fit" in previous[k]}
     old_exp = previous.get("experiments") if isinstance(previous.get("experiments"), dict) else {}

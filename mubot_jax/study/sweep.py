@@ -31,13 +31,15 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..optimise import ephe
+from ..optimise.gait_space import check_seed
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, vector_to_gait
 from ..physics.model import stack_models
+from ..physics.integrate import check_resolution
 from ..physics.rollout import SimOptions, batch_rewards
 from .analysis import analyze
-from .io import (atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder, is_temp_file,
-                 write_csv)
+from .io import (DamagedFile, atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder,
+                 folder_lock, is_own_bookkeeping, read_json, write_csv)
 from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
                        HM_ORDER, HYDRO_PRESETS,
                        NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
@@ -85,6 +87,14 @@ class SweepSettings:
     fin_stiffness_ratio: float = FIN_STIFFNESS_RATIO
 
     def __post_init__(self):
+        for name in ("noa", "stiffness", "hm"):  # one value may be given bare: noa=4, stiffness="H"
+            v = getattr(self, name)
+            if isinstance(v, (str, int, np.integer)):
+                object.__setattr__(self, name, (v,))
+            elif not isinstance(v, (tuple, list)):
+                raise ValueError(f"{name} must be a value or a tuple of values, got {v!r}")
+        if any(isinstance(n, bool) or not isinstance(n, (int, np.integer)) for n in self.noa):
+            raise ValueError(f"noa must be distinct integers >= 1, got {self.noa!r}")
         noa = tuple(int(n) for n in self.noa)
         if not noa or any(n < 1 for n in noa) or len(set(noa)) != len(noa):
             raise ValueError(f"noa must be distinct integers >= 1, got {self.noa!r}")
@@ -100,8 +110,9 @@ class SweepSettings:
         object.__setattr__(self, "hm", tuple(hm))
         for name in ("repeats", "updates", "rollouts", "elite"):
             v = getattr(self, name)
-            if not (isinstance(v, int) and v >= 1):
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
                 raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        object.__setattr__(self, "seed", check_seed(self.seed))
         if not (isinstance(self.resistance, (int, float)) and math.isfinite(self.resistance) and self.resistance > 0):
             raise ValueError(f"resistance must be a finite number of ohms > 0, got {self.resistance!r}")
         if self.pressure_planes not in PRESSURE_PLANES:
@@ -114,6 +125,7 @@ class SweepSettings:
             object.__setattr__(self, name, float(v))
         self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
         self.options()  # validates duration/window/dt
+        check_resolution(self.frequency_max, self.dt, "frequency_max")
 
     @classmethod
     def quick(cls, **overrides) -> "SweepSettings":
@@ -156,11 +168,11 @@ def check_settings(out: Path, settings: SweepSettings) -> dict:
     d_hash = settings_hash(d)
     path = out / "settings.json"
     if path.exists():
-        try:
-            old = json.loads(path.read_text())
-        except (OSError, json.JSONDecodeError) as exc:
-            raise SettingsMismatch(f"{path} is unreadable ({exc}); use another --out folder") from None
-        old_settings = old.get("settings", {})
+        old = read_json(path, "sweep's settings (settings.json)")
+        if not (isinstance(old, dict) and isinstance(old.get("settings"), dict)):
+            raise DamagedFile(f"{path} does not hold a sweep's settings (no 'settings' object); "
+                              "use another --out folder")
+        old_settings = old["settings"]
         if old.get("hash") == d_hash and old_settings == d:
             return d
         # a folder from before a setting existed was made with that setting's legacy value
@@ -176,8 +188,9 @@ def check_settings(out: Path, settings: SweepSettings) -> dict:
             f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}{note}); "
             "rerun with the same options or use another --out folder"
         )
-    elif out.exists() and any(not is_temp_file(p) for p in out.iterdir()):
-        # (a temp file alone is the leftover of a crash during this very write: the folder is ours)
+    elif out.exists() and any(not is_own_bookkeeping(p) for p in out.iterdir()):
+        # (a temp file alone is the leftover of a crash during this very write, and the lock is
+        # this run's own: the folder is ours)
         raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
     atomic_write_json(path, {"hash": d_hash, "settings": d})
     return d
@@ -195,11 +208,71 @@ def _save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int
     atomic_write_bytes(path, buf.getvalue())
 
 
-def _load_checkpoint(path: Path):
-    with np.load(path) as z:
-        states = ephe.EPHEState(**{f.name: jnp.asarray(z[f"state_{f.name}"]) for f in dataclasses.fields(ephe.EPHEState)})
-        curves = {k[len("curve_"):]: z[k].copy() for k in z.files if k.startswith("curve_")}
-        return states, curves, int(z["updates_done"]), z["search_keys"].copy()
+def _load_checkpoint(path: Path, settings: "SweepSettings", noa: int):
+    """A group's checkpoint, checked against ``settings`` before any of it is used:
+    ``(states, curves, updates_done, search_keys)``.  :class:`DamagedFile` naming the file and what
+    is wrong for anything unreadable, incomplete or inconsistent (truncated, bit-flipped, edited)."""
+    fix = f"delete it to recompute NoA {noa} from the start (the other groups are kept)"
+
+    def damaged(what):
+        return DamagedFile(f"checkpoint {path} {what}; {fix}")
+
+    if not path.is_file():
+        raise damaged("is not a file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001 - zip/npy errors of every kind mean the same: damaged
+        raise damaged(f"cannot be read ({type(exc).__name__}: {exc})") from None
+    fields = [f.name for f in dataclasses.fields(ephe.EPHEState)]
+    need = ["updates_done", "search_keys", *(f"state_{f}" for f in fields),
+            *(f"curve_{k}" for k in ("mean_reward", "max_reward", "n_invalid"))]
+    missing = [k for k in need if k not in arrays]
+    if missing:
+        raise damaged(f"lacks {', '.join(missing)}")
+    S, D, U, M = len(settings.cases()) * settings.repeats, settings.ephe_config(noa).dim, settings.updates, settings.rollouts
+    shapes = {"state_mean": (S, D), "state_std": (S, D), "state_best_z": (S, D), "state_update": (S,),
+              "state_best_reward": (S,), "state_n_invalid": (S,), "curve_mean_reward": (U, S),
+              "curve_max_reward": (U, S), "curve_n_invalid": (U, S), "updates_done": ()}
+    for k, shape in shapes.items():
+        if arrays[k].shape != shape:
+            raise damaged(f"holds {k} of shape {arrays[k].shape}, these settings need {shape}")
+    for k in ("state_mean", "state_std", "state_best_z", "state_best_reward", "curve_mean_reward", "curve_max_reward"):
+        if arrays[k].dtype.kind != "f":
+            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not floating point")
+    for k in ("state_update", "state_n_invalid", "curve_n_invalid", "updates_done"):
+        if arrays[k].dtype.kind not in "iu":
+            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not integer")
+    done = int(arrays["updates_done"])
+    if not 0 <= done <= U:
+        raise damaged(f"says {done} updates were done, outside 0..{U}")
+    if not np.all(arrays["state_update"] == done):
+        raise damaged(f"has search states at update {sorted(set(arrays['state_update'].tolist()))}, "
+                      f"but says {done} updates were done")
+    for k in ("state_mean", "state_std", "state_best_z"):
+        if not np.all(np.isfinite(arrays[k])):
+            raise damaged(f"holds non-finite values in {k}")
+    if not np.all(arrays["state_std"] > 0):
+        raise damaged("holds a search width σ <= 0")
+    if np.any(np.isnan(arrays["state_best_reward"])) or np.any(arrays["state_best_reward"] == np.inf):
+        raise damaged("holds a NaN or +inf best reward")
+    mr, xr, ni = arrays["curve_mean_reward"], arrays["curve_max_reward"], arrays["curve_n_invalid"]
+    if np.any((ni < 0) | (ni > M)):
+        raise damaged(f"counts invalid rollouts outside 0..{M} per update")
+    # an update's curve entry is finite unless all its M rollouts diverged; a future one is empty
+    ran, empty = slice(0, done), slice(done, U)
+    for name, c in (("mean_reward", mr), ("max_reward", xr)):
+        if not np.all(np.isfinite(c[ran]) | (np.isnan(c[ran]) & (ni[ran] == M))):
+            raise damaged(f"has missing or non-finite {name} entries among its {done} updates")
+        if not np.all(np.isnan(c[empty])):
+            raise damaged(f"has {name} entries beyond its {done} updates (was the update count edited?)")
+    if np.any(ni[empty] != 0):
+        raise damaged(f"counts invalid rollouts beyond its {done} updates")
+    if not np.array_equal(arrays["state_n_invalid"], ni.sum(axis=0)):
+        raise damaged("has invalid-rollout counts that disagree with its learning curves")
+    states = ephe.EPHEState(**{f: jnp.asarray(arrays[f"state_{f}"]) for f in fields})
+    curves = {k: arrays[f"curve_{k}"].copy() for k in ("mean_reward", "max_reward", "n_invalid")}
+    return states, curves, done, arrays["search_keys"].copy()
 
 
 # ---- one NoA group -------------------------------------------------------------------------------
@@ -247,7 +320,7 @@ def _run_group(settings, out, noa, pbar, budget, callback):
     path = _checkpoint_path(out, noa)
     search_keys, init_keys = _search_keys(settings, noa)
     if path.exists():
-        states, curves, done, saved_keys = _load_checkpoint(path)
+        states, curves, done, saved_keys = _load_checkpoint(path, settings, noa)
         if saved_keys.shape != search_keys.shape or not np.array_equal(saved_keys, search_keys):
             raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
     else:
@@ -298,7 +371,7 @@ def _finalize_group(settings, out, noa):
     cfg = settings.ephe_config(noa)
     opts = settings.options()
     path = _checkpoint_path(out, noa)
-    states, curves, done, _ = _load_checkpoint(path)
+    states, curves, done, _ = _load_checkpoint(path, settings, noa)
     if done != settings.updates:
         raise RuntimeError(f"{path} holds {done} of {settings.updates} updates; cannot finalise it")
     models, stacked = _group_models(settings, noa)
@@ -338,8 +411,9 @@ def _finalize_group(settings, out, noa):
             "best_repeat": best,
             "speed_cm_s": reps[best]["final_speed_cm_s"],
             "speed_BL_s": reps[best]["final_speed_BL_s"],
-            "speed_cm_s_mean": float(np.nanmean(speeds) * 100),
-            "speed_cm_s_std": float(np.nanstd(speeds) * 100),
+            # over the repeats with a result (NaN, stored as null, when none has one)
+            "speed_cm_s_mean": float(np.mean(speeds[np.isfinite(speeds)]) * 100) if np.isfinite(speeds).any() else None,
+            "speed_cm_s_std": float(np.std(speeds[np.isfinite(speeds)]) * 100) if np.isfinite(speeds).any() else None,
             "wavelength_m": ab.get("wavelength_m"),
             "waves_per_segment": ab.get("waves_per_segment"),
             "wavelength_midline_m": ab.get("wavelength_midline_m"),
@@ -388,6 +462,58 @@ def _finalize_group(settings, out, noa):
     return rows
 
 
+#: what every case record holds (the report, the scorecard and the calibration read these); a
+#: value may be None (no valid result) but the key must be there
+CASE_KEYS = ("name", "noa", "stiffness", "hm")
+SUMMARY_KEYS = ("best_repeat", "speed_cm_s", "speed_BL_s", "speed_cm_s_mean", "frequency_Hz", "wavelength_m",
+                "waves_per_segment", "thrust_total_N", "tail_torque_rms_Nm", "drag_thrust_per_link_N",
+                "balancing_mechanism")
+
+
+def _number_or_none(v) -> bool:
+    return v is None or (isinstance(v, (int, float)) and not isinstance(v, bool))
+
+
+def read_case(path) -> dict:
+    """One case record (``cases/<name>.json``), checked: :class:`DamagedFile` naming the file and
+    the first thing wrong when it is not a readable record of one case."""
+    path = Path(path)
+    rec = read_json(path, "case record")
+
+    def damaged(what):
+        return DamagedFile(f"case record {path} {what}; rerun the sweep into this folder to rewrite it "
+                           f"(delete {path.parent.parent / FINISHED_FILE} first) or delete the file")
+
+    if not isinstance(rec, dict) or not all(isinstance(rec.get(k), dict) for k in ("case", "summary")):
+        raise damaged("lacks its 'case' or 'summary' object")
+    case, summary = rec["case"], rec["summary"]
+    missing = [f"case.{k}" for k in CASE_KEYS if k not in case] + [f"summary.{k}" for k in SUMMARY_KEYS if k not in summary]
+    if missing:
+        raise damaged(f"lacks {', '.join(missing)}")
+    if case["name"] != path.stem:
+        raise damaged(f"is named {case['name']!r} inside")
+    if not (isinstance(case["noa"], int) and case["noa"] >= 1) or case["stiffness"] not in STIFFNESS_ORDER \
+            or case["hm"] not in HM_ORDER or case_name(case["noa"], case["stiffness"], case["hm"]) != case["name"]:
+        raise damaged(f"has an impossible case {({k: case[k] for k in CASE_KEYS})}")
+    bad = [k for k in ("speed_cm_s", "speed_BL_s", "speed_cm_s_mean", "frequency_Hz") if not _number_or_none(summary[k])]
+    if bad:
+        raise damaged(f"has non-numeric {', '.join('summary.' + k for k in bad)}")
+    reps = rec.get("repeats")
+    if not (isinstance(reps, list) and reps and all(isinstance(r, dict) and _number_or_none(r.get("final_speed_cm_s"))
+                                                     and isinstance(r.get("best_gait"), dict) for r in reps)):
+        raise damaged("lacks its list of repeats (each with final_speed_cm_s and best_gait)")
+    if not (isinstance(summary["best_repeat"], int) and 0 <= summary["best_repeat"] < len(reps)):
+        raise damaged(f"names best repeat {summary['best_repeat']!r} of {len(reps)}")
+    return rec
+
+
+def cases_without_result(out, settings: "SweepSettings") -> list:
+    """Names of the cases of a finished sweep in ``out`` none of whose repeats has a finite speed
+    (every rollout diverged or was invalid)."""
+    names = [case_name(n, s, h) for n in settings.noa for s, h in settings.cases()]
+    return [n for n in names if read_case(Path(out) / "cases" / f"{n}.json")["summary"]["speed_cm_s"] is None]
+
+
 #: written last, after every case file and ``results.csv``: the sweep is finished and analysed.
 FINISHED_FILE = "finished.json"
 #: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change, so that finished
@@ -403,16 +529,28 @@ def _mark_finished(out: Path, settings: SweepSettings) -> None:
     atomic_write_json(out / FINISHED_FILE, _finished_record(settings))
 
 
-def _is_finished(out: Path, settings: SweepSettings) -> bool:
-    """True when ``out`` holds a finished sweep of ``settings`` analysed by this code version."""
+def _is_finished(out: Path, settings: SweepSettings, log=None) -> bool:
+    """True when ``out`` holds a finished sweep of ``settings`` analysed by this code version, with
+    every case record readable.  A damaged case record makes it False (the analysis is redone from
+    the checkpoints, which rewrites the record) and is reported on ``log``."""
     try:
         rec = json.loads((out / FINISHED_FILE).read_text())
     except (OSError, ValueError):
         return False
     if rec != _finished_record(settings) or not (out / "results.csv").is_file():
         return False
-    return all((out / "cases" / f"{case_name(n, s, h)}.json").is_file()
-               for n in settings.noa for s, h in settings.cases())
+    for n in settings.noa:
+        for s, h in settings.cases():
+            path = out / "cases" / f"{case_name(n, s, h)}.json"
+            if not path.is_file():
+                return False
+            try:
+                read_case(path)
+            except DamagedFile as exc:
+                if log is not None:
+                    print(f"{exc.args[0].split(';')[0]}; re-analysing the sweep from its checkpoints", file=log)
+                return False
+    return True
 
 
 def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True,
@@ -430,6 +568,11 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
     if log == "stderr":
         log = sys.stderr
     out = ensure_folder(out)
+    with folder_lock(out):  # a second run on this folder is refused, not raced
+        return _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log)
+
+
+def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log) -> dict:
     check_settings(out, settings)
     stale = clear_stale_temp_files(out)
     if stale and log is not None:
@@ -439,7 +582,7 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
     for noa in settings.noa:
         p = _checkpoint_path(out, noa)
         if p.exists():
-            done0 += _load_checkpoint(p)[2]
+            done0 += _load_checkpoint(p, settings, noa)[2]
     pbar = None
     if progress:
         from tqdm.auto import tqdm
@@ -459,12 +602,13 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
         if pbar is not None:
             pbar.close()
     t_opt = time.perf_counter() - t0
-    if n_roll == 0 and _is_finished(out, settings):
+    if n_roll == 0 and _is_finished(out, settings, log):
         # finished earlier and analysed by this version of the analysis: nothing to redo
         if log is not None:
             print(f"sweep already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
         return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
-                "rows": len(settings.cases()) * settings.repeats * n_groups}
+                "rows": len(settings.cases()) * settings.repeats * n_groups,
+                "no_result": cases_without_result(out, settings)}
     rows = []
     for noa in settings.noa:
         rows += _finalize_group(settings, out, noa)
@@ -476,4 +620,5 @@ def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = 
         work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
                 "no updates left to run (finished earlier; re-analysed)")
         print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, {work}", file=log)
-    return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows)}
+    return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows),
+            "no_result": cases_without_result(out, settings)}

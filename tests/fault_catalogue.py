@@ -1,0 +1,189 @@
+"""The bad inputs and faults of the reliability audit (issue: "nothing lost, nothing silently wrong,
+one line for every mistake"), as data: ``tests/test_reliability.py`` checks each one, and
+``tests/reliability_report.py`` runs them all and writes the table in ``docs/reliability.md``.
+
+Every CLI case must end with exit code 2 (or the code given) and ONE line on stderr that contains
+the fragment, before any simulation; every API case must raise ``ValueError`` whose message contains
+the fragment (the argument it names).
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+#: a sweep small enough to run in seconds (NoA 1, one case, 0.4-s swims)
+TINY_SWEEP = ["--noa", "1", "--stiffness", "H", "--hm", "4", "--repeats", "1", "--updates", "3", "--rollouts", "4",
+              "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress"]
+SHORT = ["--noa", "2", "--duration", "0.2", "--window", "0.1"]
+
+
+def prepare_inputs(folder: Path) -> None:
+    """The files the CLI cases point at (relative paths: the cases run with ``folder`` as cwd)."""
+    folder = Path(folder)
+    (folder / "afile").write_text("x")
+    (folder / "dir.npz").mkdir()
+    (folder / "dir.gif").mkdir()
+    good = dict(noa=2, frequency=2.0, amplitude=[1.0, 1.0], phase=[0.0, 0.0], speed_m_s=0.0, body_length_m=0.1)
+    np.savez(folder / "empty.npz", t=np.zeros(0), com=np.zeros((0, 2)), points=np.zeros((0, 5, 2)), **good)
+    np.savez(folder / "badshape.npz", t=np.arange(5.0), com=np.zeros((5, 2)), points=np.zeros((5, 3)), **good)
+    np.savez(folder / "zerobl.npz", t=np.arange(5.0), com=np.zeros((5, 2)), points=np.zeros((5, 5, 2)),
+             **{**good, "body_length_m": 0.0})
+    (folder / "notnpz.npz").write_text("not a zip")
+    (folder / "rep" / "cases").mkdir(parents=True)
+    (folder / "rep" / "cases" / "noa2_H_HM-4.json").write_text("{}")
+
+
+def _proc(path: str) -> str:
+    """A path under /proc (unwritable even for root) on Linux; elsewhere a path under a file."""
+    return f"/proc/{path}" if sys.platform.startswith("linux") else f"afile/{path}"
+
+
+#: (what, argv, exit code, fragment of the one line)
+CLI_CASES = [
+    # bad numbers (the audit's item 7)
+    ("swim of 2.5e9 steps", ["simulate", "--duration", "1e7"], 2, "steps"),
+    ("seed beyond 64 bits (sweep)", ["sweep", "--quick", "--seed", "1" + "0" * 23, "--out", "s1"], 2, "seed must be"),
+    ("seed beyond 64 bits (optimize)", ["optimize", "--seed", "1" + "0" * 23], 2, "seed must be"),
+    ("negative seed", ["optimize", "--seed", "-1"], 2, "seed must be"),
+    ("fps 1e-9", ["animate", *SHORT, "--fps", "1e-9", "--out", "a.gif"], 2, "--fps"),
+    ("dpi 100000", ["animate", *SHORT, "--dpi", "100000", "--out", "a.gif"], 2, "--dpi"),
+    ("npz with no samples", ["animate", "--from-npz", "empty.npz", "--out", "a.gif"], 2, "no samples"),
+    ("npz with wrong point shape", ["animate", "--from-npz", "badshape.npz", "--out", "a.gif"], 2, "points of shape"),
+    ("npz with zero body length", ["animate", "--from-npz", "zerobl.npz", "--out", "a.gif"], 2, "body_length_m"),
+    ("npz that is not an npz", ["animate", "--from-npz", "notnpz.npz", "--out", "a.gif"], 2, "cannot read"),
+    ("report on a case JSON of {}", ["report", "rep"], 2, "noa2_H_HM-4.json"),
+    ("NoA 100000", ["simulate", "--noa", "100000"], 2, "NoA must be in 1..32"),
+    ("dt 1e-8 (1.5e9 steps)", ["simulate", "--dt", "1e-8"], 2, "refused"),
+    ("10^8 restarts", ["optimize", "--restarts", "100000000"], 2, "refused"),
+    ("10^8 EPHE restarts", ["optimize", "--method", "ephe", "--restarts", "100000000"], 2, "refused"),
+    ("grad with 0 steps", ["optimize", "--method", "grad", "--steps", "0"], 2, "--steps"),
+    ("0 restarts", ["optimize", "--restarts", "0"], 2, "--restarts"),
+    ("0 rollouts", ["optimize", "--method", "ephe", "--rollouts", "0"], 2, "--rollouts"),
+    ("calibrate grid 2,inf", ["calibrate", "--grid", "2,inf"], 2, "--grid"),
+    ("calibrate grid 2,2", ["calibrate", "--grid", "2,2"], 2, "--grid"),
+    ("calibrate --out ''", ["calibrate", "--out", ""], 2, "empty path"),
+    ("sweep --out ''", ["sweep", "--out", ""], 2, "empty path"),
+    ("simulate --out ''", ["simulate", "--out", ""], 2, "empty path"),
+    ("report ''", ["report", ""], 2, "empty path"),
+    ("drive of 1e9 Hz at 4 ms", ["simulate", "--frequency", "1e9", *SHORT], 2, "not resolved"),
+    ("frequency band beyond the step", ["sweep", "--quick", "--dt", "0.05", "--frequency-band", "1,5", "--out", "s2"],
+     2, "not resolved"),
+    ("amplitude cap inf", ["sweep", "--quick", "--amplitude-max", "inf", "--out", "s3"], 2, "finite"),
+    ("frequency band 0.5,inf", ["sweep", "--quick", "--frequency-band", "0.5,inf", "--out", "s4"], 2, "finite"),
+    ("sweep of 10^7 updates", ["sweep", "--updates", "10000000", "--out", "s5"], 2, "refused"),
+    # output paths (the audit's item 6)
+    ("sweep --out an existing file", ["sweep", "--quick", "--out", "afile"], 2, "is a file"),
+    ("sweep --out a path under a file", ["sweep", "--quick", "--out", "afile/sub"], 2, "is a file"),
+    ("calibrate --out an existing file", ["calibrate", "--out", "afile"], 2, "is a file"),
+    ("calibrate --out a path under a file", ["calibrate", "--out", "afile/sub"], 2, "is a file"),
+    ("simulate --out DIR.npz", ["simulate", *SHORT, "--out", "dir.npz"], 2, "is a folder"),
+    ("animate --out DIR.gif", ["animate", *SHORT, "--out", "dir.gif"], 2, "is a folder"),
+    ("simulate --out under a file", ["simulate", *SHORT, "--out", "afile/x.npz"], 2, "is a file"),
+    ("simulate --out unwritable", ["simulate", *SHORT, "--out", _proc("x.npz")], 2, "cannot write in"),
+    ("animate --out unwritable", ["animate", *SHORT, "--out", _proc("x.gif")], 2, "cannot write in"),
+    ("optimize --out unwritable", ["optimize", "--steps", "1", "--out", _proc("x.json")], 2, "cannot write in"),
+    ("sweep --out unwritable", ["sweep", "--quick", "--out", _proc("sweepx")], 2, "sweepx"),
+]
+
+
+def api_cases():
+    """(what, thunk, fragment): each thunk must raise ValueError whose message holds the fragment."""
+    import jax
+    import jax.numpy as jnp
+
+    import mubot_jax as mj
+    from mubot_jax.optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from mubot_jax.physics import gradients as gr
+    from mubot_jax.study.sweep import SweepSettings
+
+    m2 = mj.make_model(noa=2)
+    g2 = mj.travelling_wave_gait(2)
+    o = mj.SimOptions(duration=0.2, window=0.1)
+    cfg = ephe.EPHEConfig(noa=2, rollouts=4, elite=2)
+    st = ephe.init(jax.random.PRNGKey(0), cfg)
+    z = ephe.ask(st, jax.random.PRNGKey(1), cfg)
+    gb = mj.make_gait(np.ones((3, 2)), np.zeros((3, 2)), np.full(3, 2.0))
+    nan = float("nan")
+    return [
+        ("make_model(hm=7)", lambda: mj.make_model(noa=2, hm=7), "hm"),
+        ("make_model(noa=0)", lambda: mj.make_model(noa=0), "noa"),
+        ("make_model(noa=2.5)", lambda: mj.make_model(noa=2.5), "noa"),
+        ("make_model(stiffness=-1)", lambda: mj.make_model(noa=2, stiffness=-1), "stiffness"),
+        ("make_model(stiffness=None)", lambda: mj.make_model(noa=2, stiffness=None), "stiffness"),
+        ("make_model(ca=nan)", lambda: mj.make_model(noa=2, ca=nan), "ca"),
+        ("make_model(ca=-1)", lambda: mj.make_model(noa=2, ca=-1), "ca"),
+        ("make_model(ca='a')", lambda: mj.make_model(noa=2, ca="a"), "ca"),
+        ("make_model(cf=inf)", lambda: mj.make_model(noa=2, cf=float("inf")), "cf"),
+        ("make_model(ar=0)", lambda: mj.make_model(noa=2, ar=0), "ar"),
+        ("make_model(stiffness_scale='x')", lambda: mj.make_model(noa=2, stiffness_scale="x"), "stiffness_scale"),
+        ("make_model(pressure_planes='x')", lambda: mj.make_model(noa=2, pressure_planes="x"), "pressure_planes"),
+        ("make_model(resistance=0)", lambda: mj.make_model(noa=2, resistance=0), "resistance"),
+        ("make_model(resistance=[1, 2])", lambda: mj.make_model(noa=2, resistance=[1.0, 2.0]), "resistance"),
+        ("make_model(bogus=1)", lambda: mj.make_model(noa=2, bogus=1), "bogus"),
+        ("make_gait(amplitude with NaN)", lambda: mj.make_gait([nan, 1], [0, 0], 2), "amplitude"),
+        ("make_gait(3 phases for NoA 2)", lambda: mj.make_gait([1, 1], [0, 0, 0], 2), "phase"),
+        ("make_gait(frequency -1)", lambda: mj.make_gait([1, 1], [0, 0], -1), "frequency"),
+        ("make_gait(2 frequencies, 1 gait)", lambda: mj.make_gait([1, 1], [0, 0], [1, 2]), "frequency"),
+        ("make_gait(amplitude 'a')", lambda: mj.make_gait(["a", 1], [0, 0], 2), "amplitude"),
+        ("make_gait(no actuators)", lambda: mj.make_gait([], [], 2), "amplitude"),
+        ("make_gait(batch 3 vs 2)", lambda: mj.make_gait(np.ones((3, 2)), np.zeros((2, 2)), np.ones(3)), "phase"),
+        ("travelling_wave_gait(0)", lambda: mj.travelling_wave_gait(0), "noa"),
+        ("gait_from_dict({})", lambda: mj.gait_from_dict({}), "amplitude_V"),
+        ("vector_to_gait(3 entries)", lambda: mj.vector_to_gait(np.ones(3)), "2·NoA"),
+        ("SimOptions(dt=0)", lambda: mj.SimOptions(dt=0), "dt"),
+        ("SimOptions(dt='a')", lambda: mj.SimOptions(dt="a"), "dt"),
+        ("SimOptions(method='x')", lambda: mj.SimOptions(method="x"), "integrator"),
+        ("SimOptions(save_every=0)", lambda: mj.SimOptions(save_every=0), "save_every"),
+        ("SimOptions(duration=1e7)", lambda: mj.SimOptions(duration=1e7), "steps"),
+        ("SimOptions(window > duration)", lambda: mj.SimOptions(duration=1.0, window=2.0), "window"),
+        ("reward(gait of NoA 3, model NoA 2)", lambda: mj.reward(m2, mj.travelling_wave_gait(3), options=o), "NoA"),
+        ("reward(a batch of gaits)", lambda: mj.reward(m2, gb, options=o), "batch_rewards"),
+        ("reward(options=dict)", lambda: mj.reward(m2, g2, options={"dt": 1}), "options"),
+        ("reward(model=None)", lambda: mj.reward(None, g2, options=o), "model"),
+        ("simulate(gait of NoA 3)", lambda: mj.simulate(m2, mj.travelling_wave_gait(3), options=o), "NoA"),
+        ("batch_rewards(one gait)", lambda: mj.batch_rewards(m2, g2, o), "batch"),
+        ("batch_rewards(NoA 3 model, NoA 2 gaits)", lambda: mj.batch_rewards(mj.make_model(noa=3), gb, o), "NoA"),
+        ("reward_and_grad(gait of NoA 3)", lambda: gr.reward_and_grad(m2, mj.travelling_wave_gait(3), o), "NoA"),
+        ("stack_models([])", lambda: mj.stack_models([]), "at least one"),
+        ("stack_models(NoA 2 and 3)", lambda: mj.stack_models([m2, mj.make_model(noa=3)]), "noa"),
+        ("rest_state(4 joint angles, NoA 2)", lambda: mj.rest_state(m2, joint_angles=[0, 0, 0, 0]), "joint_angles"),
+        ("EPHEConfig(rollouts=0)", lambda: ephe.EPHEConfig(noa=2, rollouts=0), "rollouts"),
+        ("EPHEConfig(elite > rollouts)", lambda: ephe.EPHEConfig(noa=2, rollouts=4, elite=10), "elite"),
+        ("EPHEConfig(noa=0)", lambda: ephe.EPHEConfig(noa=0), "noa"),
+        ("EPHEConfig(amplitude_max=inf)", lambda: ephe.EPHEConfig(noa=2, amplitude_max=float("inf")), "amplitude_max"),
+        ("EPHEConfig(frequency band 3..1)", lambda: ephe.EPHEConfig(noa=2, frequency_min=3, frequency_max=1), "frequency"),
+        ("EPHEConfig(negative_rewards='x')", lambda: ephe.EPHEConfig(noa=2, negative_rewards="x"), "negative_rewards"),
+        ("EPHEConfig(sigma_floor=-1)", lambda: ephe.EPHEConfig(noa=2, sigma_floor=-1), "sigma_floor"),
+        ("ephe.init(key=3)", lambda: ephe.init(3, cfg), "key"),
+        ("ephe.tell(3 rewards for 4 samples)", lambda: ephe.tell(st, z, jnp.ones(3), cfg), "rewards"),
+        ("ephe.tell(5 rewards for 4 samples)", lambda: ephe.tell(st, z, jnp.ones(5), cfg), "rewards"),
+        ("ephe.tell(z of dim 3)", lambda: ephe.tell(st, jnp.ones((4, 3)), jnp.ones(4), cfg), "z must"),
+        ("ephe.ask(state of another NoA)", lambda: ephe.ask(st, jax.random.PRNGKey(1), ephe.EPHEConfig(noa=3)), "state"),
+        ("ephe.batch_tell(3 rewards for 4 samples)",
+         lambda: ephe.batch_tell(ephe.batch_init(jnp.stack([jax.random.PRNGKey(0)] * 2), cfg), jnp.ones((2, 4, 4)),
+                                 jnp.ones((2, 3)), cfg), "rewards"),
+        ("optimize_gait_ephe(restarts=0)", lambda: ps.optimize_gait_ephe(m2, o, restarts=0, updates=1), "restarts"),
+        ("optimize_gait_ephe(updates=0)", lambda: ps.optimize_gait_ephe(m2, o, restarts=1, updates=0), "updates"),
+        ("optimize_gait(restarts=-1)", lambda: ga.optimize_gait(m2, o, restarts=-1, steps=1), "restarts"),
+        ("optimize_gait(learning_rate=nan)", lambda: ga.optimize_gait(m2, o, restarts=1, steps=1, learning_rate=nan),
+         "learning_rate"),
+        ("optimize_gait(optimizer='x')", lambda: ga.optimize_gait(m2, o, restarts=1, steps=1, optimizer="x"), "optimizer"),
+        ("SweepSettings(seed=2**70)", lambda: SweepSettings(seed=2**70), "seed"),
+        ("SweepSettings(seed=-1)", lambda: SweepSettings(seed=-1), "seed"),
+        ("SweepSettings(seed=1.5)", lambda: SweepSettings(seed=1.5), "seed"),
+        ("SweepSettings(noa=(0,))", lambda: SweepSettings(noa=(0,)), "noa"),
+        ("SweepSettings(noa=(2, 2))", lambda: SweepSettings(noa=(2, 2)), "noa"),
+        ("SweepSettings(hm=(5,))", lambda: SweepSettings(hm=(5,)), "hm"),
+        ("SweepSettings(stiffness=('X',))", lambda: SweepSettings(stiffness=("X",)), "stiffness"),
+        ("SweepSettings(repeats=True)", lambda: SweepSettings(repeats=True), "repeats"),
+        ("SweepSettings(duration=nan)", lambda: SweepSettings(duration=nan), "duration"),
+        ("SweepSettings(dt=1e-9)", lambda: SweepSettings(dt=1e-9), "steps"),
+        ("SweepSettings(negative_rewards='x')", lambda: SweepSettings(negative_rewards="x"), "negative_rewards"),
+        ("SweepSettings(cd=-1)", lambda: SweepSettings(cd=-1), "cd"),
+        ("SweepSettings(amplitude_max=inf)", lambda: SweepSettings(amplitude_max=float("inf")), "amplitude_max"),
+        ("SweepSettings(dt=0.05 with f up to 2.5 Hz)", lambda: SweepSettings(dt=0.05, duration=6.0, window=2.0),
+         "not resolved"),
+    ]

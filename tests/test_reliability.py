@@ -1,0 +1,380 @@
+"""The fault and bad-input audit as tests: every bad input gets one line and its exit code before
+any work; every damaged file read back is named with what is wrong; a second run on a folder is
+refused while the first holds it; a full disk keeps the last good checkpoint and the rerun resumes
+to the same result; a SIGKILL at any instant resumes bit-identically; an all-diverged sweep says
+so and fails.  The inputs are data (``tests/fault_catalogue.py``), shared with the script that
+writes ``docs/reliability.md``."""
+
+from __future__ import annotations
+
+import errno
+import os
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from fault_catalogue import CLI_CASES, TINY_SWEEP, api_cases, prepare_inputs
+from mubot_jax.cli import main as _main
+from mubot_jax.study.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
+from mubot_jax.study.sweep import SweepSettings, run_sweep
+
+TINY = SweepSettings(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=3, rollouts=4, elite=2,
+                     duration=0.4, window=0.2)
+
+
+def main(argv) -> int:
+    """The CLI in-process, with argparse's exits as exit codes (as the console script returns them)."""
+    try:
+        return _main(argv)
+    except SystemExit as exc:
+        return exc.code
+
+
+def _one_line(err: str) -> str:
+    lines = err.strip().splitlines()
+    assert len(lines) == 1, err
+    assert "Traceback" not in err
+    return lines[0]
+
+
+# ---- bad input: one line, exit 2, before any work --------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def inputs(tmp_path_factory):
+    folder = tmp_path_factory.mktemp("inputs")
+    prepare_inputs(folder)
+    return folder
+
+
+@pytest.mark.parametrize("what,argv,code,fragment", CLI_CASES, ids=[c[0] for c in CLI_CASES])
+def test_bad_cli_input_is_one_line_before_any_work(what, argv, code, fragment, inputs, monkeypatch, capsys):
+    monkeypatch.chdir(inputs)
+    before = sorted(p.name for p in inputs.iterdir())
+    t0 = time.perf_counter()
+    assert main(list(argv)) == code, capsys.readouterr()
+    line = _one_line(capsys.readouterr().err)
+    assert fragment in line and line.startswith("mubot-jax"), line
+    assert time.perf_counter() - t0 < 30, "refused only after doing work"
+    assert sorted(p.name for p in inputs.iterdir()) == before  # nothing written
+
+
+API = api_cases()
+
+
+@pytest.mark.parametrize("what,call,fragment", API, ids=[c[0] for c in API])
+def test_bad_api_call_raises_value_error_naming_the_argument(what, call, fragment):
+    with pytest.raises(ValueError) as info:
+        call()
+    assert fragment in str(info.value), str(info.value)
+
+
+def test_make_model_accepts_the_hm_number_the_docs_promise():
+    import mubot_jax as mj
+
+    assert float(mj.make_model(noa=2, hm=3).ca) == float(mj.make_model(noa=2, hm="HM-3").ca)
+
+
+# ---- damaged state ----------------------------------------------------------------------------
+
+
+@pytest.fixture(scope="module")
+def interrupted(tmp_path_factory):
+    """A tiny sweep stopped after 1 of 3 updates, and the same sweep run to the end."""
+    base = tmp_path_factory.mktemp("interrupted")
+    part, full = base / "part", base / "full"
+    assert not run_sweep(TINY, part, progress=False, stop_after_updates=1, log=None)["complete"]
+    assert run_sweep(TINY, full, progress=False, log=None)["complete"]
+    return part, full
+
+
+def _arrays(path):
+    with np.load(path) as z:
+        return {k: z[k].copy() for k in z.files}
+
+
+def _rewrite(path, **changes):
+    a = _arrays(path)
+    for k, v in changes.items():
+        if v is None:
+            del a[k]
+        else:
+            a[k] = v(a[k]) if callable(v) else v
+    path.unlink()
+    np.savez(path, **a)
+
+
+def _flip_byte(path):
+    data = bytearray(path.read_bytes())
+    data[len(data) // 2] ^= 0x40
+    path.write_bytes(bytes(data))
+
+
+def _as_folder(path):
+    path.unlink()
+    path.mkdir()
+
+
+def _nan_mean(m):
+    m = m.copy()
+    m[0, 0] = np.nan
+    return m
+
+
+CORRUPTIONS = {
+    "truncated": (lambda p: p.write_bytes(p.read_bytes()[: len(p.read_bytes()) // 2]), "cannot be read"),
+    "empty": (lambda p: p.write_bytes(b""), "cannot be read"),
+    "bit-flipped": (_flip_byte, "checkpoint"),  # caught by the zip CRC or by the checks after it
+    "a folder in its place": (_as_folder, "is not a file"),
+    "incomplete (a key missing)": (lambda p: _rewrite(p, curve_max_reward=None), "lacks curve_max_reward"),
+    "impossible shape": (lambda p: _rewrite(p, state_mean=lambda m: m[:, :1]), "shape"),
+    "wrong update count": (lambda p: _rewrite(p, updates_done=np.asarray(2)), "updates were done"),
+    "update count beyond the settings": (lambda p: _rewrite(p, updates_done=np.asarray(7)), "outside"),
+    "NaN means": (lambda p: _rewrite(p, state_mean=_nan_mean), "non-finite"),
+    "short learning curves": (lambda p: _rewrite(p, curve_mean_reward=lambda c: c[:2]), "shape"),
+    "curves edited beyond the update count": (
+        lambda p: _rewrite(p, curve_max_reward=lambda c: np.where(np.isnan(c), 0.05, c)), "beyond"),
+    "invalid counts that disagree": (lambda p: _rewrite(p, state_n_invalid=lambda n: n + 1), "disagree"),
+}
+
+
+@pytest.mark.parametrize("kind", list(CORRUPTIONS))
+def test_a_damaged_checkpoint_is_refused_naming_the_file(kind, interrupted, tmp_path, capsys):
+    part, _ = interrupted
+    out = tmp_path / "run"
+    shutil.copytree(part, out)
+    ckpt = out / "checkpoints" / "noa1.npz"
+    damage, fragment = CORRUPTIONS[kind]
+    damage(ckpt)
+    with pytest.raises(DamagedFile) as info:
+        run_sweep(TINY, out, progress=False, log=None)
+    msg = str(info.value)
+    assert str(ckpt) in msg and fragment in msg and "delete it" in msg, msg
+    # through the CLI: one line, exit 2, the file named
+    args = ["sweep", *TINY_SWEEP, "--out", str(out)]
+    assert main(args) == 2
+    assert str(ckpt) in _one_line(capsys.readouterr().err)
+
+
+def test_deleting_a_damaged_checkpoint_recomputes_it_identically(interrupted, tmp_path):
+    part, full = interrupted
+    out = tmp_path / "run"
+    shutil.copytree(part, out)
+    _flip_byte(out / "checkpoints" / "noa1.npz")
+    (out / "checkpoints" / "noa1.npz").unlink()  # what the message says to do
+    assert run_sweep(TINY, out, progress=False, log=None)["complete"]
+    assert (out / "results.csv").read_bytes() == (full / "results.csv").read_bytes()
+    for f in (full / "cases").iterdir():
+        assert (out / "cases" / f.name).read_bytes() == f.read_bytes()
+
+
+@pytest.mark.parametrize("content,fragment", [(b"", "is empty"), (b"{not json", "not valid JSON"),
+                                              (b"[]", "does not hold"), (b"\xff\xfe", "cannot read")])
+def test_a_damaged_settings_file_is_named(content, fragment, interrupted, tmp_path):
+    out = tmp_path / "run"
+    shutil.copytree(interrupted[0], out)
+    (out / "settings.json").write_bytes(content)
+    with pytest.raises(DamagedFile, match=fragment) as info:
+        run_sweep(TINY, out, progress=False, log=None)
+    assert str(out / "settings.json") in str(info.value)
+
+
+def test_a_damaged_case_record_is_rebuilt_from_the_checkpoints_and_said(interrupted, tmp_path, capsys):
+    full = interrupted[1]
+    out = tmp_path / "run"
+    shutil.copytree(full, out)
+    record = out / "cases" / "noa1_H_HM-4.json"
+    good = record.read_bytes()
+    record.write_text('{"case": {}, "summary": {}}')
+    from mubot_jax.study.report import write_report
+
+    with pytest.raises(DamagedFile, match="lacks case.name"):
+        write_report(out)
+    res = run_sweep(TINY, out, progress=False)  # finished, but a record is damaged: re-analysed
+    assert res["complete"] and res["rollouts"] == 0
+    assert "re-analysing" in capsys.readouterr().err
+    assert record.read_bytes() == good
+
+
+def test_report_when_figures_is_a_file_is_one_line(interrupted, tmp_path, capsys):
+    out = tmp_path / "run"
+    shutil.copytree(interrupted[1], out)
+    shutil.rmtree(out / "figures", ignore_errors=True)
+    (out / "figures").write_text("a file")
+    assert main(["report", str(out)]) == 2
+    assert "is a file" in _one_line(capsys.readouterr().err)
+
+
+# ---- concurrent runs --------------------------------------------------------------------------
+
+
+def test_a_second_run_on_a_held_folder_is_refused_naming_the_holder(tmp_path, capsys):
+    out = tmp_path / "run"
+    out.mkdir()
+    holder = subprocess.Popen(
+        [sys.executable, "-c", "import sys, time\nfrom mubot_jax.study.io import folder_lock\n"
+         "with folder_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(600)\n", str(out)],
+        stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        assert main(["sweep", *TINY_SWEEP, "--out", str(out)]) == 2
+        line = _one_line(capsys.readouterr().err)
+        assert f"pid {holder.pid}" in line and "in use by another mubot-jax run" in line
+        assert sorted(p.name for p in out.iterdir()) == [LOCK_NAME]  # the refused run wrote nothing
+    finally:
+        holder.kill()  # SIGKILL: the lock file stays, with the dead holder's pid in it
+        holder.wait()
+    assert (out / LOCK_NAME).read_text().split()[0] == str(holder.pid)
+    # the kernel released the dead holder's lock: the next run takes it over and leaves no lock file
+    assert run_sweep(TINY, out, progress=False, stop_after_updates=1, log=None)["complete"] is False
+    assert not (out / LOCK_NAME).exists()
+
+
+def test_folder_lock_is_exclusive_within_a_process_too(tmp_path):
+    with folder_lock(tmp_path):
+        with pytest.raises(FolderBusy, match=f"pid {os.getpid()}"):
+            with folder_lock(tmp_path):
+                pass
+    with folder_lock(tmp_path):  # released: free again
+        pass
+    assert not (tmp_path / LOCK_NAME).exists()
+
+
+# ---- full disk --------------------------------------------------------------------------------
+
+
+@pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc/self/fd to name the file being synced")
+def test_a_full_disk_keeps_the_last_good_checkpoint_and_the_rerun_resumes_identically(
+        interrupted, tmp_path, monkeypatch, capsys):
+    """ENOSPC on the third checkpoint write (update 2): one line naming the file, exit 1, the
+    checkpoint on disk is update 1's and no temp file is left; freeing the space and rerunning
+    gives exactly the uninterrupted sweep."""
+    full = interrupted[1]
+    out = tmp_path / "run"
+    real_fsync = os.fsync
+    writes = []
+
+    def full_disk_fsync(fd):
+        target = os.readlink(f"/proc/self/fd/{fd}")
+        if ".noa1.npz." in target:
+            writes.append(target)
+            if len(writes) == 3:
+                raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC))
+        return real_fsync(fd)
+
+    monkeypatch.setattr(os, "fsync", full_disk_fsync)
+    assert main(["sweep", *TINY_SWEEP, "--out", str(out)]) == 1
+    line = _one_line(capsys.readouterr().err)
+    assert "No space left on device" in line and "noa1.npz" in line and "last good state is kept" in line
+    monkeypatch.setattr(os, "fsync", real_fsync)
+    with np.load(out / "checkpoints" / "noa1.npz") as z:
+        assert int(z["updates_done"]) == 1
+    assert not [p for p in out.rglob("*.tmp")]
+    assert run_sweep(TINY, out, progress=False, log=None)["complete"]
+    assert (out / "results.csv").read_bytes() == (full / "results.csv").read_bytes()
+    for f in (full / "checkpoints").iterdir():
+        a, b = _arrays(f), _arrays(out / "checkpoints" / f.name)
+        assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+
+
+# ---- honest outcomes --------------------------------------------------------------------------
+
+
+def test_a_sweep_where_every_rollout_diverged_says_so_and_fails(tmp_path, capsys):
+    out = tmp_path / "diverged"
+    args = ["sweep", *TINY_SWEEP, "--updates", "1", "--amplitude-max", "1e6", "--out", str(out)]
+    assert main(args) == 1
+    err = capsys.readouterr().err
+    assert "none of the 1 cases has a valid result" in err
+    assert not (out / "figures").exists()
+    assert main(args) == 1  # the finished folder answers the same at once
+    assert "none of the 1 cases" in capsys.readouterr().err
+
+
+# ---- results files as users expect ------------------------------------------------------------
+
+
+def test_results_files_get_the_users_umask_not_0600(interrupted):
+    for p in interrupted[1].rglob("*"):
+        if p.is_file():
+            mode = p.stat().st_mode & 0o777
+            assert mode == 0o666 & ~_umask(), (p, oct(mode))
+
+
+def _umask():
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+# ---- kill at any instant ----------------------------------------------------------------------
+
+
+def _cli(*args, **kw):
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
+    return subprocess.Popen([sys.executable, "-m", "mubot_jax.cli", *args], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.PIPE, text=True, env=env, **kw)
+
+
+def _wait_for(cond, proc, timeout=300):
+    t0 = time.time()
+    while not cond():
+        if proc.poll() is not None or time.time() - t0 > timeout:
+            return False
+        time.sleep(0.02)
+    return True
+
+
+def test_sigkill_at_any_instant_resumes_bit_identically(tmp_path):
+    """SIGKILL during start-up/compile, right after the first update's checkpoint, mid-run, and
+    during the analysis; after each the folder is consistent (every checkpoint passes the loader's
+    checks) and the final rerun matches an uninterrupted run byte for byte."""
+    from mubot_jax.study.sweep import _load_checkpoint
+
+    args = [*TINY_SWEEP, "--noa", "1,2", "--updates", "4"]
+    settings = SweepSettings(noa=(1, 2), stiffness=("H",), hm=("HM-4",), repeats=1, updates=4, rollouts=4, elite=2,
+                             duration=0.4, window=0.2)
+    ref, out = tmp_path / "ref", tmp_path / "killed"
+    p = _cli("sweep", *args, "--out", str(ref))
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+
+    def updates_done(noa):
+        try:
+            with np.load(out / "checkpoints" / f"noa{noa}.npz") as z:
+                return int(z["updates_done"])
+        except Exception:  # noqa: BLE001 - not there yet (or being replaced: os.replace is atomic)
+            return -1
+
+    instants = [
+        ("start-up", lambda: True, 1.0),
+        ("after a checkpoint", lambda: updates_done(1) >= 1, 0.0),
+        ("mid-run", lambda: updates_done(2) >= 1, 0.05),
+        ("analysis", lambda: (out / "cases").is_dir() or (out / "results.csv").exists(), 0.0),
+    ]
+    killed = []
+    for name, cond, delay in instants:
+        p = _cli("sweep", *args, "--out", str(out))
+        if _wait_for(cond, p):
+            time.sleep(delay)
+            p.send_signal(signal.SIGKILL)
+            killed.append(name)
+        p.wait(timeout=600)
+        for noa in (1, 2):  # consistent: whatever is on disk loads
+            path = out / "checkpoints" / f"noa{noa}.npz"
+            if path.exists():
+                _load_checkpoint(path, settings, noa)
+    assert len(killed) >= 3, killed
+    p = _cli("sweep", *args, "--out", str(out))
+    assert p.wait(timeout=600) == 0, p.stderr.read()
+    for f in ["results.csv", *(f"cases/{c.name}" for c in (ref / "cases").iterdir())]:
+        assert (out / f).read_bytes() == (ref / f).read_bytes(), f
+    for f in (ref / "checkpoints").iterdir():
+        a, b = _arrays(f), _arrays(out / "checkpoints" / f.name)
+        assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+    assert not (out / LOCK_NAME).exists()  # the killed runs' lock files were taken over and removed
