@@ -21,6 +21,14 @@ Why (measured with ``benchmarks/rollouts.py`` and the compiled HLO, docs/perform
 The options go per compilation (``compiler_options``), never through ``XLA_FLAGS``, so importing
 this library does not change how the rest of a user's JAX program compiles.  They are applied only
 when the default backend is the CPU; elsewhere the jitted function is plain ``jax.jit``.
+
+JAX accepts ``compiler_options`` only on a top-level ``jax.jit``: once a package function is called
+inside a user's ``jax.jit`` (or is staged by ``jax.grad``), the options of the outermost jit are the
+ones that count.  So a :func:`jit` function called while being staged runs as a plain nested
+``jax.jit``, and a user who jits code that calls this package passes the options to their own jit::
+
+    f = jax.jit(jax.grad(loss), compiler_options=mubot_jax.xla.compiler_options())
+    f = mubot_jax.jit(jax.grad(loss))          # the same
 """
 
 from __future__ import annotations
@@ -33,6 +41,17 @@ CPU_COMPILER_OPTIONS = {
     "xla_cpu_use_fusion_emitters": False,
     "xla_disable_hlo_passes": "cse_barrier_expander",
 }
+
+
+def compiler_options(backend: str | None = None) -> dict:
+    """The XLA options this package compiles with on ``backend`` (default: the default backend):
+    :data:`CPU_COMPILER_OPTIONS` on the CPU, ``{}`` elsewhere.  A new dict each call.
+
+    Pass them to your own top-level ``jax.jit`` around code that calls the package on the CPU
+    (nested jits cannot carry options; module docstring): without them a NoA 4 rollout compiles
+    into a program several times slower (docs/performance.md).
+    """
+    return dict(CPU_COMPILER_OPTIONS) if (backend or jax.default_backend()) == "cpu" else {}
 
 
 def materialize(tree):
@@ -51,10 +70,14 @@ class _BackendJit:
     ``traces`` counts how often the function was traced (each trace is followed by a compile), so
     tests can check that a hot function compiles once per shape, as ``chex.assert_max_traces``
     does for functions that are jitted by the caller.
+
+    Called while being staged (inside a user's ``jax.jit``, or under ``jax.grad`` of a function
+    without a custom gradient), where JAX refuses ``compiler_options``, it runs as a plain nested
+    ``jax.jit``: the options of the caller's top-level jit apply (module docstring).
     """
 
     def __init__(self, fun, kwargs):
-        self._kwargs, self._jitted, self.traces = kwargs, {}, 0
+        self._kwargs, self._jitted, self._nested, self.traces = kwargs, {}, None, 0
 
         @functools.wraps(fun)
         def counted(*args, **kw):
@@ -68,20 +91,38 @@ class _BackendJit:
         backend = jax.default_backend()
         if backend not in self._jitted:
             kwargs = dict(self._kwargs)
-            options = dict(CPU_COMPILER_OPTIONS) if backend == "cpu" else {}
+            options = compiler_options(backend)
             options.update(kwargs.pop("compiler_options", None) or {})
             self._jitted[backend] = jax.jit(self._fun, compiler_options=options or None, **kwargs)
         return self._jitted[backend]
 
+    def _get_nested(self):
+        if self._nested is None:
+            kwargs = dict(self._kwargs)
+            kwargs.pop("compiler_options", None)
+            self._nested = jax.jit(self._fun, **kwargs)
+        return self._nested
+
     def __call__(self, *args, **kwargs):
-        return self._get()(*args, **kwargs)
+        # Whether a call will be staged into an outer program is JAX's internal trace state, with
+        # no public query (a tracer among the arguments is not it: under a top-level vmap the
+        # options still apply, and inside a user's jit the arguments may all be constants).  So
+        # ask JAX: it refuses the options at once, before anything is staged, if this is nested.
+        try:
+            return self._get()(*args, **kwargs)
+        except ValueError as exc:
+            if "compiler_options" not in str(exc):
+                raise
+        return self._get_nested()(*args, **kwargs)
 
     def lower(self, *args, **kwargs):
         return self._get().lower(*args, **kwargs)
 
 
 def jit(fun=None, **kwargs):
-    """``jax.jit`` with the options above (usable as a decorator, with or without arguments)."""
+    """``jax.jit`` with the options above (usable as a decorator, with or without arguments);
+    ``mubot_jax.jit`` for users.  Nested inside another jit it is a plain ``jax.jit`` (module
+    docstring).  The result has ``traces``, ``lower`` and ``__wrapped__``."""
     if fun is None:
         return functools.partial(jit, **kwargs)
     return _BackendJit(fun, kwargs)

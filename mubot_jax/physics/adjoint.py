@@ -26,6 +26,11 @@ window, divided by the window), integrated by :func:`reward_scan` in one of thre
   per level, but each backward step is a long sequential chain of small kernels.
 * :class:`PlainReverse`: a plain scan; reverse mode stores every step's intermediates (``O(N)``).
 
+The compiled value-and-gradient kernel, :func:`batched_gradient_kernel`, lives here too: both
+:mod:`mubot_jax.physics.gradients` (``reward_and_grad``) and the gradient rule of the public
+:func:`mubot_jax.physics.rollout.reward` call it, so a user's ``jax.grad`` of the reward runs (and,
+at the same shapes, reuses) the same compiled program.
+
 Padding: when ``N`` is not a multiple of the chunk/block size, the steps past ``N`` are masked
 out (the state is passed through unchanged, and their adjoints are zero), so any ``N`` works.
 """
@@ -39,11 +44,14 @@ import math
 import jax
 import jax.numpy as jnp
 
+import numpy as np
+
+from ..xla import jit
 from . import dynamics
 from .gait import Gait
 from .integrate import get_step
 from .model import Model
-from .rollout import SimOptions, State, centre_of_mass, forward_speed, initial_state, vector_field
+from .swim import SimOptions, State, batch_axes, centre_of_mass, forward_speed, initial_state, vector_field
 
 #: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
 #: Measured with benchmarks/grad_cost.py (NoA 4, 6 s swim, float32, 2-core CPU): gradient ÷
@@ -252,7 +260,7 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
     """The paper's reward (m/s) of one swimmer, differentiable; ``reverse`` picks how reverse mode
     runs (:class:`BatchedAdjoint`, :class:`CheckpointedReverse` or :class:`PlainReverse`).
 
-    Pure and traceable (not jitted: :mod:`mubot_jax.physics.gradients` jits it at the API edge).
+    Pure and traceable (not jitted: :func:`batched_gradient_kernel` jits it at the API edge).
     ``lanes``: how many rollouts the caller vmaps together (a static hint for the adjoint's state
     storage, see :data:`_SEQUENTIAL_BUFFER_BYTES`)."""
     if isinstance(reverse, BatchedAdjoint):
@@ -313,3 +321,31 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
     return forward_speed((cx, cy), centre_of_mass(links, y[0]), hc, hs, options.window)
 
 
+# ---- the compiled value-and-gradient kernel ------------------------------------------------------
+
+
+def as_float(tree):
+    """Every leaf of a pytree as an array of the default float dtype (what the kernels trace)."""
+    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(float)), tree)
+
+
+def _value_and_grad(model, gait, state, options, reverse, lanes):
+    fn = lambda m, g, s: reward_scan(m, g, options, s, reverse, lanes)  # noqa: E731
+    value, (gm, gg, gs) = jax.value_and_grad(fn, argnums=(0, 1, 2))(model, gait, state)
+    return value, gm, gg, gs
+
+
+@jit(static_argnames=("options", "reverse"))
+def batched_gradient_kernel(model: Model, gaits: Gait, options: SimOptions, reverse: ReverseMode,
+                            state: State | None = None):
+    """Rewards (B,) m/s and their gradients ``(rewards, grad_model, grad_gait, grad_state)`` of a
+    batch: the one compiled gradient kernel of the package (float leaves expected; no checks).
+
+    ``gaits`` (and ``state``, when given: q, qd of shape (B, NoA+4)) have a leading axis B; model
+    leaves with a leading axis (``stack_models``) are vmapped with the gaits, scalar leaves are
+    shared (in_axes None), which is the one-model kernel unchanged.  Every gradient leaf has a
+    leading axis B; ``grad_state`` is None when ``state`` is (the rest state is a constant).
+    """
+    lanes = int(np.shape(gaits.frequency)[0])
+    return jax.vmap(lambda m, g, s: _value_and_grad(m, g, s, options, reverse, lanes),
+                    in_axes=(batch_axes(model), 0, None if state is None else 0))(model, gaits, state)

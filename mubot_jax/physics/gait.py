@@ -33,7 +33,20 @@ class Gait:
 
 
 def make_gait(amplitude, phase, frequency) -> Gait:
-    """Build and check a concrete gait; ``phase`` may have NoA or NoA−1 entries (Ψ_2..Ψ_NoA)."""
+    """Build and check a concrete gait (numpy float arrays).
+
+    Args:
+      amplitude: e_j, V: shape (NoA,) for one gait, or (B, NoA) for a batch of B gaits (any
+        leading batch axes ``...``; the last axis is always the actuators).
+      phase: Ψ_j, cycles (fractions of a period): shape (..., NoA), or (..., NoA−1) giving
+        Ψ_2..Ψ_NoA (Ψ_1 = 0 is then prepended); same leading axes as ``amplitude``.
+      frequency: f, Hz, > 0: shape (...) — a scalar for one gait, (B,) for a batch.
+
+    A batch, ``make_gait(a, p, f)`` with a, p of shape (B, NoA) and f of shape (B,), is what
+    :func:`~mubot_jax.physics.rollout.batch_rewards` and
+    :func:`~mubot_jax.physics.gradients.batch_reward_and_grad` take (B rollouts in one call).
+    ``ValueError`` for non-finite values, a wrong phase length or a frequency <= 0.
+    """
     amplitude = np.atleast_1d(np.asarray(amplitude, dtype=float))
     phase = np.atleast_1d(np.asarray(phase, dtype=float))
     noa = amplitude.shape[-1]

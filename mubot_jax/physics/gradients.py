@@ -2,7 +2,9 @@
 
 Public, jitted at this edge (docs/gradients.md):
   * :func:`batch_reward_and_grad` — rewards and gradients of a batch of gaits (and optionally of
-    models), one vmapped call; the one compiled gradient kernel of the package.
+    models), one vmapped call of the one compiled gradient kernel of the package
+    (:func:`~mubot_jax.physics.adjoint.batched_gradient_kernel`, which the gradient rule of
+    :func:`mubot_jax.physics.rollout.reward` uses too).
   * :func:`reward_and_grad` — the same for one swimmer.
   * :func:`sensitivities`, :func:`batch_sensitivities` — ∂U/∂C_a, ∂U/∂C_p, ∂U/∂K̂_b, ∂U/∂R.
 
@@ -18,32 +20,12 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..xla import jit
-from .adjoint import BatchedAdjoint, ReverseMode, reward_scan
+# batched_gradient_kernel and as_float are defined with the adjoint (the public reward's gradient
+# rule uses the same kernel) and re-exported here, where the gradient API has always named them.
+from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel  # noqa: F401
 from .gait import Gait
 from .model import Model
-from .rollout import SimOptions, batch_axes, check_batch
-
-
-def _value_and_grad(model, gait, options, reverse, lanes):
-    fn = lambda m, g: reward_scan(m, g, options, None, reverse, lanes)  # noqa: E731
-    value, (gm, gg) = jax.value_and_grad(fn, argnums=(0, 1))(model, gait)
-    return value, gm, gg
-
-
-@jit(static_argnames=("options", "reverse"))
-def batched_gradient_kernel(model: Model, gaits: Gait, options: SimOptions, reverse: ReverseMode):
-    """The jitted kernel of :func:`batch_reward_and_grad` (float leaves expected; no checks)."""
-    # Model leaves with a leading axis (stack_models) are vmapped with the gaits; scalar leaves are
-    # shared (in_axes None), which is the one-model kernel unchanged.
-    lanes = int(np.shape(gaits.frequency)[0])
-    return jax.vmap(lambda m, g: _value_and_grad(m, g, options, reverse, lanes),
-                    in_axes=(batch_axes(model), 0))(model, gaits)
-
-
-def as_float(tree):
-    """Every leaf of a pytree as an array of the default float dtype (what the kernels trace)."""
-    return jax.tree_util.tree_map(lambda x: jnp.asarray(x, dtype=jnp.result_type(float)), tree)
+from .rollout import SimOptions, check_batch
 
 
 def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
@@ -65,12 +47,21 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
       per Hz) has a leading axis B.  NaN marks a rollout that diverged.
     """
     check_batch(model, gaits)
-    return batched_gradient_kernel(as_float(model), as_float(gaits), options, reverse)
+    # state passed as the gradient rule of rollout.reward passes it (positionally), so that a
+    # user's jax.grad of the reward reuses this compilation (jit keys on how arguments are passed).
+    value, grad_model, grad_gait, _ = batched_gradient_kernel(as_float(model), as_float(gaits), options, reverse, None)
+    return value, grad_model, grad_gait
 
 
 def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions(), *,
                     reverse: ReverseMode = BatchedAdjoint()):
-    """``(reward, grad_model, grad_gait)`` of one swim: :func:`batch_reward_and_grad` with B = 1."""
+    """``(reward, grad_model, grad_gait)`` of one swim: :func:`batch_reward_and_grad` with B = 1.
+
+    ``gait``: amplitude (NoA,) V, phase (NoA,) cycles, frequency () Hz.  Returns the reward (m/s),
+    a :class:`Model` of ∂U/∂field and a :class:`Gait` of ∂U/∂e (per V), ∂U/∂Ψ (per cycle), ∂U/∂f
+    (per Hz).  The same numbers as ``jax.value_and_grad`` of :func:`mubot_jax.physics.rollout.reward`
+    (whose gradient rule runs this kernel), which composes with user code and transforms.
+    """
     gaits = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], gait)
     v, gm, gg = batch_reward_and_grad(model, gaits, options, reverse=reverse)
     first = lambda t: jax.tree_util.tree_map(lambda x: x[0], t)  # noqa: E731

@@ -1,6 +1,6 @@
 """Rollouts: integrate one swimmer with ``lax.scan``, vmapped outside; the paper's reward.
 
-Public, jitted at this edge:
+Public (plain functions with their real signatures, each calling one jitted kernel):
   * :func:`simulate` — one swim → :class:`Trajectory` (decimated states + centre of mass).
   * :func:`reward` — the paper's reward for one swimmer (no trajectory stored).
   * :func:`batch_rewards` — rewards of a batch of gaits (and optionally of models), one call.
@@ -8,12 +8,22 @@ Public, jitted at this edge:
 "Forward speed" (docs/model.md §6): the displacement of the centre of mass over the reward
 window [T − window, T], projected on the head's circular-mean swimming direction over that window,
 divided by the window length.  It is signed: swimming backwards gives a negative reward.
+
+JAX transforms (docs/gradients.md, "Transforms of the public functions"): all three compose with
+``jax.jit``, ``jax.vmap``, ``jax.grad`` / ``jax.value_and_grad`` and their nesting.  The gradient of
+:func:`reward` and :func:`batch_rewards` is a ``jax.custom_vjp`` whose forward pass runs the batched
+discrete adjoint (:func:`~mubot_jax.physics.adjoint.batched_gradient_kernel`, the kernel of
+:func:`~mubot_jax.physics.gradients.reward_and_grad`), because ordinary reverse mode through the
+rollout's time loop takes minutes to compile and runs tens of forward passes; the value without a
+gradient still comes from the cheaper forward kernel.  Forward mode (``jax.jvp``, ``jax.jacfwd``) is
+therefore not defined for these two (a ``custom_vjp`` has none); :func:`simulate` is differentiated
+by ordinary autodiff, in either mode.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
+import functools
 from typing import Any
 
 import chex
@@ -23,74 +33,14 @@ import numpy as np
 
 from ..xla import jit
 from . import dynamics
+from .adjoint import BatchedAdjoint, as_float, batched_gradient_kernel
 from .gait import Gait
 from .integrate import get_step
-from .model import LinkConstants, Model
-
-
-@dataclasses.dataclass(frozen=True)
-class SimOptions:
-    """Static integration settings (hashable; a change recompiles).
-
-    Attributes:
-      dt: fixed time step, s (chosen by docs/convergence.md).
-      duration: swim length T, s (paper: 6 s).
-      window: reward window at the end of the swim, s (paper: last 2 s).
-      method: ``"rk4"`` (default), ``"rk2"`` or ``"euler"``.
-      save_every: steps between stored samples in :func:`simulate`.
-    """
-
-    dt: float = 4.0e-3
-    duration: float = 6.0
-    window: float = 2.0
-    method: str = "rk4"
-    save_every: int = 10
-
-    def __post_init__(self):
-        for name in ("dt", "duration", "window"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
-            raise ValueError(f"duration {self.duration} s is not a whole number of dt={self.dt} s steps")
-        if abs(self.window / self.dt - round(self.window / self.dt)) > 1e-6:
-            raise ValueError(f"window {self.window} s is not a whole number of dt={self.dt} s steps")
-        if self.window > self.duration:
-            raise ValueError(f"window ({self.window} s) must not exceed duration ({self.duration} s)")
-        if not (isinstance(self.save_every, int) and self.save_every >= 1):
-            raise ValueError(f"save_every must be an integer >= 1, got {self.save_every!r}")
-        get_step(self.method)  # validates the name
-
-    @property
-    def n_steps(self) -> int:
-        return int(round(self.duration / self.dt))
-
-    @property
-    def n_window(self) -> int:
-        return int(round(self.window / self.dt))
-
-
-@jax.tree_util.register_dataclass
-@dataclasses.dataclass(frozen=True)
-class State:
-    """Reduced-coordinate state of one swimmer (leading axes are batch/time axes).
-
-    q:  (..., NoA+4) = (x [m], y [m], ψ [rad], φ_1 … φ_{NoA+1} [rad]).
-    qd: (..., NoA+4) = (ẋ, ẏ [m/s], ψ̇, φ̇_1 … [rad/s]).
-    """
-
-    q: Any
-    qd: Any
-
-
-def rest_state(model: Model, heading: float = 0.0, position=(0.0, 0.0), joint_angles=None) -> State:
-    """A swimmer at rest, head at ``position``, swimming direction ``heading`` (rad)."""
-    n = model.n_joints
-    phi = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, dtype=float)
-    if phi.shape != (n,):
-        raise ValueError(f"joint_angles must have NoA+1={n} entries, got shape {phi.shape}")
-    q = np.concatenate([[position[0], position[1], heading], phi])
-    return State(q=q, qd=np.zeros_like(q))
+from .model import Model
+# The swim's definitions live in .swim (the adjoint needs them too); re-exported here, where the
+# public API has always named them.
+from .swim import (SimOptions, State, batch_axes, centre_of_mass, forward_speed, initial_state,  # noqa: F401
+                   link_frames, rest_state, unstack, vector_field)
 
 
 @jax.tree_util.register_dataclass
@@ -105,66 +55,6 @@ class Trajectory:
     q: Any
     qd: Any
     com: Any
-
-
-def _unstack(x, n):
-    return tuple(x[..., i] for i in range(n))
-
-
-def link_frames(links: LinkConstants, q):
-    """World anterior points p_i and tail-ward axes e_i of every link (tuples of scalars).
-
-    Returns (px, py, ex, ey), each a tuple of NoA+2 scalars, plus the tip of the fin (x, y).
-    """
-    x, y, psi = q[:3]
-    theta = psi + jnp.pi  # absolute angle of e_0
-    px, py, ex, ey = [], [], [], []
-    for i in range(len(links.length)):
-        if i > 0:
-            theta = theta + q[2 + i]
-        c, s = jnp.cos(theta), jnp.sin(theta)
-        px.append(x), py.append(y), ex.append(c), ey.append(s)
-        x, y = x + links.length[i] * c, y + links.length[i] * s
-    return (tuple(px), tuple(py), tuple(ex), tuple(ey)), (x, y)
-
-
-def centre_of_mass(links: LinkConstants, q):
-    """Centre of mass of the rigid links (no added mass), world, m."""
-    (px, py, ex, ey), _ = link_frames(links, q)
-    mx = my = 0.0
-    for i in range(len(px)):
-        mx = mx + links.mass[i] * (px[i] + links.com[i] * ex[i])
-        my = my + links.mass[i] * (py[i] + links.com[i] * ey[i])
-    total = sum(links.mass)
-    return mx / total, my / total
-
-
-def forward_speed(com0, com1, heading_cos_sum, heading_sin_sum, window):
-    """The paper's reward from its ingredients (module docstring): the COM displacement
-    ``com1 − com0`` (m) over the window, projected on the circular-mean heading whose unnormalised
-    cosine and sine sums are given, divided by ``window`` (s).  Returns m/s."""
-    hc, hs = heading_cos_sum, heading_sin_sum
-    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
-    return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * window)
-
-
-def vector_field(params):
-    """The first-order ODE y' = f(t, y) of one swimmer, y = (q, q̇) as tuples of scalars."""
-
-    def f(t, y):
-        q, qd = y
-        return qd, dynamics.accelerations(params, t, q, qd)
-
-    return f
-
-
-def initial_state(model: Model, state: State | None):
-    """``state`` (default: :func:`rest_state`) as the integrators' (q, q̇) tuples of scalars."""
-    if state is None:
-        state = rest_state(model)
-    n = model.n_joints + 3
-    q = jnp.asarray(state.q)
-    return (_unstack(q, n), _unstack(jnp.asarray(state.qd, dtype=q.dtype), n))
 
 
 def _advance(f, step, y, t0, dt, n_steps):
@@ -189,7 +79,7 @@ def _simulate(model: Model, gait: Gait, options: SimOptions, state: State | None
     _, ys = jax.lax.scan(outer, y0, jnp.arange(n_save))
     q = jnp.stack([jnp.concatenate([y0[0][j][None], ys[0][j]]) for j in range(len(y0[0]))], axis=-1)
     qd = jnp.stack([jnp.concatenate([y0[1][j][None], ys[1][j]]) for j in range(len(y0[1]))], axis=-1)
-    com = jnp.stack(centre_of_mass(params.links, _unstack(q, q.shape[-1])), axis=-1)
+    com = jnp.stack(centre_of_mass(params.links, unstack(q, q.shape[-1])), axis=-1)
     t = jnp.arange(n_save + 1) * (k * dt)
     return Trajectory(t=t.astype(q.dtype), q=q, qd=qd, com=com)
 
@@ -215,20 +105,85 @@ def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None =
     return forward_speed(com0, com1, hc, hs, options.window)
 
 
-simulate = jit(_simulate, static_argnames=("options",))
-simulate.__doc__ = """Simulate one swim.  ``(model, gait, options=SimOptions(), state=None) -> Trajectory``.
+simulate_kernel = jit(_simulate, static_argnames=("options",))
+simulate_kernel.__doc__ = """The jitted kernel of :func:`simulate` (no conversion): ``(model, gait, options, state)``."""
 
-Starts from ``state`` (default: at rest, straight, head at the origin swimming along +x).
-"""
-
-reward = jit(_reward, static_argnames=("options",))
-reward.__doc__ = """The paper's reward (forward speed, m/s) of one swim; see the module docstring."""
+reward_kernel = jit(_reward, static_argnames=("options",))
+reward_kernel.__doc__ = """The jitted forward kernel of :func:`reward` (no gradient rule): ``(model, gait, options,
+state)`` → m/s."""
 
 
-def batch_axes(tree):
-    """``vmap`` in_axes of a model or gait pytree: 0 for leaves with a batch axis, None for scalars
-    (shared by the whole batch, as :func:`~mubot_jax.physics.model.stack_models` leaves them)."""
-    return jax.tree_util.tree_map(lambda x: 0 if np.ndim(x) > 0 else None, tree)
+def simulate(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: State | None = None) -> Trajectory:
+    """Simulate one swim and return its decimated trajectory.
+
+    Args:
+      model: the robot and fluid (:class:`~mubot_jax.physics.model.Model`, SI units).
+      gait: one :class:`~mubot_jax.physics.gait.Gait`: amplitude (NoA,) V, phase (NoA,) cycles
+        (Ψ_1 ignored), frequency () Hz.
+      options: :class:`SimOptions` (static: time step dt s, duration s, window s, method,
+        save_every steps); a different value recompiles.
+      state: initial :class:`State` (q in m, m, rad, rad…; qd in m/s, rad/s); default
+        :func:`rest_state`: at rest, straight, head at the origin swimming along +x.
+
+    Returns:
+      :class:`Trajectory`: t (T,) s, q and qd (T, NoA+4) as in :class:`State`, com (T, 2) m, one
+      sample every ``options.save_every`` steps, the initial state first.
+
+    Jitted (one compile per shape and ``options``); composes with ``jax.jit``, ``vmap``, ``grad``
+    and ``jvp`` by ordinary autodiff through the time loop (fine for short swims, slow to compile
+    for long ones — for gradients of the reward use :func:`reward`).  Take its gradients inside
+    ``mubot_jax.jit`` (or a ``jax.jit`` with ``compiler_options=mubot_jax.xla.compiler_options()``):
+    JAX cannot give a jit nested in autodiff the package's XLA options, and an eager ``jax.grad``
+    compiles without them — on the CPU, 590 s instead of 21 s for a 0.2 s swim at NoA 1.
+    """
+    return simulate_kernel(model, gait, options, state)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0,))
+def _differentiable_reward(options, model, gait, state):
+    return reward_kernel(model, gait, options, state)
+
+
+def _differentiable_reward_fwd(options, model, gait, state):
+    # One lane of the batched gradient kernel: the program reward_and_grad compiles and runs.
+    lead = lambda t: jax.tree_util.tree_map(lambda x: x[None], t)  # noqa: E731
+    value, grad_model, grad_gait, grad_state = batched_gradient_kernel(
+        model, lead(gait), options, BatchedAdjoint(), lead(state))
+    first = lambda t: jax.tree_util.tree_map(lambda x: x[0], t)  # noqa: E731
+    return value[0], (first(grad_model), first(grad_gait), first(grad_state))
+
+
+def _differentiable_reward_bwd(options, grads, cotangent):
+    # The reward is a scalar: its VJP scales the gradients (None for a None state stays None).
+    return jax.tree_util.tree_map(lambda g: cotangent * g, grads)
+
+
+_differentiable_reward.defvjp(_differentiable_reward_fwd, _differentiable_reward_bwd)
+
+
+def reward(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: State | None = None):
+    """The paper's reward of one swim: forward speed over the last ``options.window`` seconds, m/s.
+
+    Args:
+      model: the robot and fluid (:class:`~mubot_jax.physics.model.Model`, SI units).
+      gait: one :class:`~mubot_jax.physics.gait.Gait`: amplitude (NoA,) V, phase (NoA,) cycles
+        (Ψ_1 ignored), frequency () Hz.
+      options: :class:`SimOptions` (static: dt s, duration s, window s, method); a different value
+        recompiles.
+      state: initial :class:`State` (default :func:`rest_state`).
+
+    Returns:
+      A scalar, m/s (signed: negative is swimming backwards; NaN if the rollout diverged).  Model,
+      gait and state leaves are computed in the default float dtype.
+
+    Differentiable w.r.t. ``model`` (every non-static field), ``gait`` and ``state`` with
+    ``jax.grad`` / ``jax.value_and_grad``: the gradient runs the batched discrete adjoint (the
+    kernel of :func:`~mubot_jax.physics.gradients.reward_and_grad`, module docstring), not reverse
+    mode through the time loop.  Composes with ``jax.jit`` and ``jax.vmap``; forward mode
+    (``jax.jvp``) is not defined.  Inside your own ``jax.jit`` on the CPU, pass
+    ``compiler_options=mubot_jax.xla.compiler_options()`` (or use ``mubot_jax.jit``).
+    """
+    return _differentiable_reward(options, as_float(model), as_float(gait), as_float(state))
 
 
 def check_batch(model: Model, gaits: Gait) -> int:
@@ -251,26 +206,68 @@ def check_batch(model: Model, gaits: Gait) -> int:
 
 @jit(static_argnames=("options",))
 def batched_reward_kernel(model: Model, gait: Gait, options: SimOptions):
-    """The jitted, unsharded kernel of :func:`batch_rewards` (no checks): rewards (B,), m/s."""
+    """The jitted, unsharded forward kernel of :func:`batch_rewards` (no checks): rewards (B,), m/s."""
     return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(batch_axes(model), 0))(model, gait)
+
+
+@functools.partial(jax.custom_vjp, nondiff_argnums=(0, 1))
+def _differentiable_batch_rewards(options, shared, model, gaits):
+    return batched_reward_kernel(model, gaits, options)
+
+
+def _differentiable_batch_rewards_fwd(options, shared, model, gaits):
+    # The kernel of batch_reward_and_grad (lanes = B): one compiled program for both APIs.
+    value, grad_model, grad_gait, _ = batched_gradient_kernel(model, gaits, options, BatchedAdjoint(), None)
+    return value, (grad_model, grad_gait)
+
+
+def _differentiable_batch_rewards_bwd(options, shared, grads, cotangent):
+    grad_model, grad_gait = grads
+
+    def per_lane(g):  # cotangent (B,) · gradient (B, ...) lane by lane
+        return cotangent.reshape(cotangent.shape + (1,) * (g.ndim - 1)) * g
+
+    # A model leaf shared by the batch (a scalar, in_axes None) gets the sum over the lanes.
+    leaves, tree = jax.tree_util.tree_flatten(grad_model)
+    model_bar = tree.unflatten([jnp.tensordot(cotangent, g, axes=1) if s else per_lane(g)
+                                for g, s in zip(leaves, shared)])
+    return model_bar, jax.tree_util.tree_map(per_lane, grad_gait)
+
+
+_differentiable_batch_rewards.defvjp(_differentiable_batch_rewards_fwd, _differentiable_batch_rewards_bwd)
 
 
 def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *, shard: bool = True):
     """Rewards (m/s) of a batch of gaits (leading axis B) in one jitted, vmapped call.
 
-    ``model`` leaves may be scalars (shared) or length-B arrays (one model per rollout, e.g. a
-    grid over C_a, C_p or different cases of one NoA).  Returns shape (B,); NaN marks a rollout
-    that diverged.
+    Args:
+      model: a :class:`~mubot_jax.physics.model.Model` (SI units) shared by the batch, or with
+        length-B leaves (one model per rollout, e.g. a grid over C_a, C_p or different cases of one
+        NoA, from :func:`~mubot_jax.physics.model.stack_models`).
+      gaits: a :class:`~mubot_jax.physics.gait.Gait` with leading axis B: amplitude (B, NoA) V,
+        phase (B, NoA) cycles, frequency (B,) Hz (:func:`~mubot_jax.physics.gait.make_gait` of
+        (B, NoA) arrays).
+      options: :class:`SimOptions` (static: dt s, duration s, window s, method).
+      shard: split the batch over the local devices when there are several.
+
+    Returns:
+      Shape (B,), m/s; NaN marks a rollout that diverged.
 
     With ``shard`` and more than one local device (GPUs, or host CPU devices made with
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, which the CLI sets), the batch is
     split over all of them with ``jax.sharding`` — padded to a multiple of the device count
     with copies of the last rollout, and the padding dropped again.
+
+    Differentiable w.r.t. ``model`` and ``gaits`` (``jax.grad`` of e.g. ``batch_rewards(...).sum()``)
+    through the batched adjoint, the kernel of
+    :func:`~mubot_jax.physics.gradients.batch_reward_and_grad`; composes with ``jax.jit`` and
+    ``jax.vmap`` (see :func:`reward`).
     """
     batch = check_batch(model, gaits)
+    model, gaits = as_float(model), as_float(gaits)
     devices = jax.local_devices()
     if not shard or len(devices) == 1 or batch < len(devices):
-        return batched_reward_kernel(model, gaits, options)
+        return _batch_call(options, model, gaits)
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     pad = -batch % len(devices)
@@ -285,4 +282,9 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     model = jax.tree_util.tree_map(
         lambda x, a: x if a is None else jax.device_put(padded(x), sharding), model, axes
     )
-    return batched_reward_kernel(model, gaits, options)[:batch]
+    return _batch_call(options, model, gaits)[:batch]
+
+
+def _batch_call(options, model, gaits):
+    shared = tuple(np.ndim(x) == 0 for x in jax.tree_util.tree_leaves(model))
+    return _differentiable_batch_rewards(options, shared, model, gaits)

@@ -1,0 +1,157 @@
+"""What one swim is, shared by the forward rollout and the reverse-mode adjoint: its settings
+(:class:`SimOptions`), its state (:class:`State`), the ODE it integrates (:func:`vector_field`) and
+the ingredients of the paper's reward (:func:`centre_of_mass`, :func:`forward_speed`).
+
+Its own module because both :mod:`mubot_jax.physics.rollout` (forward integration, the public
+``reward``) and :mod:`mubot_jax.physics.adjoint` (reverse mode) build on it, and the public
+``reward`` routes its gradient through the adjoint: with these definitions in the rollout, the two
+would import each other.  :mod:`mubot_jax.physics.rollout` re-exports every public name here.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Any
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import dynamics
+from .integrate import get_step
+from .model import LinkConstants, Model
+
+
+@dataclasses.dataclass(frozen=True)
+class SimOptions:
+    """Static integration settings (hashable; a change recompiles).
+
+    Attributes:
+      dt: fixed time step, s (chosen by docs/convergence.md).
+      duration: swim length T, s (paper: 6 s).
+      window: reward window at the end of the swim, s (paper: last 2 s).
+      method: ``"rk4"`` (default), ``"rk2"`` or ``"euler"``.
+      save_every: steps between stored samples in :func:`simulate`.
+    """
+
+    dt: float = 4.0e-3
+    duration: float = 6.0
+    window: float = 2.0
+    method: str = "rk4"
+    save_every: int = 10
+
+    def __post_init__(self):
+        for name in ("dt", "duration", "window"):
+            v = getattr(self, name)
+            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
+                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
+        if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
+            raise ValueError(f"duration {self.duration} s is not a whole number of dt={self.dt} s steps")
+        if abs(self.window / self.dt - round(self.window / self.dt)) > 1e-6:
+            raise ValueError(f"window {self.window} s is not a whole number of dt={self.dt} s steps")
+        if self.window > self.duration:
+            raise ValueError(f"window ({self.window} s) must not exceed duration ({self.duration} s)")
+        if not (isinstance(self.save_every, int) and self.save_every >= 1):
+            raise ValueError(f"save_every must be an integer >= 1, got {self.save_every!r}")
+        get_step(self.method)  # validates the name
+
+    @property
+    def n_steps(self) -> int:
+        return int(round(self.duration / self.dt))
+
+    @property
+    def n_window(self) -> int:
+        return int(round(self.window / self.dt))
+
+
+@jax.tree_util.register_dataclass
+@dataclasses.dataclass(frozen=True)
+class State:
+    """Reduced-coordinate state of one swimmer (leading axes are batch/time axes).
+
+    q:  (..., NoA+4) = (x [m], y [m], ψ [rad], φ_1 … φ_{NoA+1} [rad]).
+    qd: (..., NoA+4) = (ẋ, ẏ [m/s], ψ̇, φ̇_1 … [rad/s]).
+    """
+
+    q: Any
+    qd: Any
+
+
+def rest_state(model: Model, heading: float = 0.0, position=(0.0, 0.0), joint_angles=None) -> State:
+    """A swimmer at rest, head at ``position``, swimming direction ``heading`` (rad)."""
+    n = model.n_joints
+    phi = np.zeros(n) if joint_angles is None else np.asarray(joint_angles, dtype=float)
+    if phi.shape != (n,):
+        raise ValueError(f"joint_angles must have NoA+1={n} entries, got shape {phi.shape}")
+    q = np.concatenate([[position[0], position[1], heading], phi])
+    return State(q=q, qd=np.zeros_like(q))
+
+
+def unstack(x, n):
+    """The last axis of ``x`` as a tuple of ``n`` arrays (the integrators' tuples of scalars)."""
+    return tuple(x[..., i] for i in range(n))
+
+
+def link_frames(links: LinkConstants, q):
+    """World anterior points p_i and tail-ward axes e_i of every link (tuples of scalars).
+
+    Returns (px, py, ex, ey), each a tuple of NoA+2 scalars, plus the tip of the fin (x, y).
+    """
+    x, y, psi = q[:3]
+    theta = psi + jnp.pi  # absolute angle of e_0
+    px, py, ex, ey = [], [], [], []
+    for i in range(len(links.length)):
+        if i > 0:
+            theta = theta + q[2 + i]
+        c, s = jnp.cos(theta), jnp.sin(theta)
+        px.append(x), py.append(y), ex.append(c), ey.append(s)
+        x, y = x + links.length[i] * c, y + links.length[i] * s
+    return (tuple(px), tuple(py), tuple(ex), tuple(ey)), (x, y)
+
+
+def centre_of_mass(links: LinkConstants, q):
+    """Centre of mass of the rigid links (no added mass), world, m."""
+    (px, py, ex, ey), _ = link_frames(links, q)
+    mx = my = 0.0
+    for i in range(len(px)):
+        mx = mx + links.mass[i] * (px[i] + links.com[i] * ex[i])
+        my = my + links.mass[i] * (py[i] + links.com[i] * ey[i])
+    total = sum(links.mass)
+    return mx / total, my / total
+
+
+def forward_speed(com0, com1, heading_cos_sum, heading_sin_sum, window):
+    """The paper's reward from its ingredients (module docstring): the COM displacement
+    ``com1 − com0`` (m) over the window, projected on the circular-mean heading whose unnormalised
+    cosine and sine sums are given, divided by ``window`` (s).  Returns m/s."""
+    hc, hs = heading_cos_sum, heading_sin_sum
+    norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
+    return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * window)
+
+
+def vector_field(params):
+    """The first-order ODE y' = f(t, y) of one swimmer, y = (q, q̇) as tuples of scalars."""
+
+    def f(t, y):
+        q, qd = y
+        return qd, dynamics.accelerations(params, t, q, qd)
+
+    return f
+
+
+def initial_state(model: Model, state: State | None):
+    """``state`` (default: :func:`rest_state`) as the integrators' (q, q̇) tuples of scalars."""
+    if state is None:
+        state = rest_state(model)
+    n = model.n_joints + 3
+    q = jnp.asarray(state.q)
+    return (unstack(q, n), unstack(jnp.asarray(state.qd, dtype=q.dtype), n))
+
+
+
+
+def batch_axes(tree):
+    """``vmap`` in_axes of a model or gait pytree: 0 for leaves with a batch axis, None for scalars
+    (shared by the whole batch, as :func:`~mubot_jax.physics.model.stack_models` leaves them)."""
+    return jax.tree_util.tree_map(lambda x: 0 if np.ndim(x) > 0 else None, tree)
