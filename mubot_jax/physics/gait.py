@@ -33,15 +33,20 @@ class Gait:
 
 
 def make_gait(amplitude, phase, frequency) -> Gait:
-    """Build and check a concrete gait (Eq. 14).
+    """Build and check a concrete gait (numpy float arrays).
 
     Args:
-      amplitude: e_j, V: shape (NoA,) for one gait, or (B, NoA) for a batch of B gaits (any leading
-        batch shape ``...`` works: (..., NoA)); NoA >= 1.
-      phase: Ψ_j, cycles: shape (..., NoA), or (..., NoA−1) giving Ψ_2..Ψ_NoA (Ψ_1 = 0).
-      frequency: f, Hz, > 0: shape ``...`` (a scalar for one gait, (B,) for a batch).
+      amplitude: e_j, V: shape (NoA,) for one gait, or (B, NoA) for a batch of B gaits (any
+        leading batch axes ``...``; the last axis is always the actuators).
+      phase: Ψ_j, cycles (fractions of a period): shape (..., NoA), or (..., NoA−1) giving
+        Ψ_2..Ψ_NoA (Ψ_1 = 0 is then prepended); same leading axes as ``amplitude``.
+      frequency: f, Hz, > 0: shape (...) — a scalar for one gait, (B,) for a batch.
 
-    ``ValueError`` naming the argument for a wrong shape, a non-number or a non-finite value.
+    A batch, ``make_gait(a, p, f)`` with a, p of shape (B, NoA) and f of shape (B,), is what
+    :func:`~mubot_jax.physics.rollout.batch_rewards` and
+    :func:`~mubot_jax.physics.gradients.batch_reward_and_grad` take (B rollouts in one call).
+    ``ValueError`` naming the argument for a wrong shape, a non-number, a non-finite value or a
+    frequency <= 0.
     """
     arrays = {}
     for name, v in (("amplitude", amplitude), ("phase", phase), ("frequency", frequency)):
