@@ -9,9 +9,11 @@ imported (a mistyped flag is reported at once); bad arguments print one line and
 from __future__ import annotations
 
 import argparse
+import contextlib
 import importlib
 import os
 import pkgutil
+import re
 import signal
 import sys
 import threading
@@ -35,6 +37,64 @@ def use_all_host_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def quiet_xla_logs() -> None:
+    """Keep XLA's C++ log lines (e.g. its "Very slow compile? … file a bug" banner, which a 20-s
+    compile of this model triggers) out of the CLI's output: they are for XLA's developers, and the
+    CLI says itself what it compiles and for how long.  Set before JAX loads; a user's own
+    ``TF_CPP_MIN_LOG_LEVEL`` wins."""
+    os.environ.setdefault("TF_CPP_MIN_LOG_LEVEL", "3")
+
+
+class _CompileNotices:
+    """The CLI's compile notices.  A compile (or a load from the persistent cache) that is still
+    running after :attr:`DELAY_S` is announced — "compiling the batched rollouts…" — and its end
+    reported with the time and whether the cache served it; quicker ones stay silent, so a warm
+    cache prints nothing."""
+
+    DELAY_S = 1.0
+    NAMES = {"_reward": "the reward", "_simulate": "the trajectory", "batched_reward_kernel": "the batched rollouts",
+             "batched_gradient_kernel": "the batched gradient", "batch_ask": "EPHE sampling",
+             "batch_tell": "the EPHE update", "batch_init": "the EPHE start"}
+
+    def __init__(self, stream):
+        self.stream, self.hits, self._timer, self._announced, self._hits0 = stream, 0, None, False, 0
+
+    def on_event(self, event, **kw):
+        if event == "/jax/compilation_cache/cache_hits":
+            self.hits += 1
+
+    def _announce(self, what):
+        self._announced = True
+        print(f"compiling {what}… (once per shape; the next run loads it from the compile cache)",
+              file=self.stream, flush=True)
+
+    def __call__(self, event, name, seconds):
+        what = self.NAMES.get(name, name)
+        if event == "start":
+            if self._timer is not None:  # a kernel traced inside another's compile: one notice
+                return
+            self._hits0, self._announced = self.hits, False
+            self._timer = threading.Timer(self.DELAY_S, self._announce, args=(what,))
+            self._timer.daemon = True
+            if self.DELAY_S > 0:
+                self._timer.start()
+            else:
+                self._announce(what)
+        elif event == "done" and self._timer is not None:
+            self._timer.cancel()
+            self._timer = None
+            if self._announced:
+                how = "loaded from the compile cache" if self.hits > self._hits0 else "compiled"
+                print(f"{what}: {how} in {seconds:.1f} s", file=self.stream, flush=True)
+
+
+def is_compile_notice(line: str) -> bool:
+    """True for a line of the CLI's compile notices (for tools and tests that read stderr)."""
+    line = line.strip()
+    return (line.startswith("compiling ") and line.endswith("compile cache)")) or bool(
+        re.search(r": (compiled|loaded from the compile cache) in [0-9.]+ s$", line))
+
+
 class _Parser(argparse.ArgumentParser):
     def error(self, message):  # one line, exit 2 (argparse's default prints usage too)
         self.exit(2, f"{self.prog}: error: {message}\n")
@@ -43,6 +103,11 @@ class _Parser(argparse.ArgumentParser):
 def build_parser() -> argparse.ArgumentParser:
     parser = _Parser(prog="mubot-jax", description="μBot swimming simulator and gait optimiser (JAX).")
     parser.add_argument("--version", action="version", version=f"mubot-jax {__version__}")
+    parser.add_argument("--compile-cache", metavar="DIR|off", default=None,
+                        help="JAX's persistent compilation cache: compiled kernels are kept here and loaded by the "
+                        "next run instead of recompiled (default: $MUBOT_JAX_CACHE_DIR, else the per-user cache "
+                        "folder, e.g. ~/.cache/mubot-jax/xla; 'off' disables it)")
+    parser.add_argument("--quiet-compile", action="store_true", help="no 'compiling…' notices")
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
@@ -69,11 +134,23 @@ def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     use_all_host_cores()  # before a command initialises a JAX backend
+    quiet_xla_logs()
+    import jax
+
+    from . import xla
+
+    xla.enable_compilation_cache(args.compile_cache)
+    notices = _CompileNotices(sys.stderr)
+    if not args.quiet_compile:
+        jax.monitoring.register_event_listener(notices.on_event)  # counts persistent-cache hits
     previous = None
     if threading.current_thread() is threading.main_thread():  # signal handlers live on the main thread
         previous = signal.signal(signal.SIGTERM, _on_sigterm)
     try:
-        return int(args.func(args) or 0)
+        with contextlib.ExitStack() as stack:
+            if not args.quiet_compile:
+                stack.enter_context(xla.watch_compiles(notices))
+            return int(args.func(args) or 0)
     except Terminated:
         print(_stop_line(args.command, "terminated"), file=sys.stderr)
         return 143
@@ -93,6 +170,8 @@ def main(argv=None) -> int:
     finally:
         if previous is not None:
             signal.signal(signal.SIGTERM, previous)
+        if not args.quiet_compile:
+            jax.monitoring.unregister_event_listener(notices.on_event)
 
 
 def console_main() -> None:

@@ -33,7 +33,12 @@ ones that count.  So a :func:`jit` function called while being staged runs as a 
 
 from __future__ import annotations
 
+import contextlib
 import functools
+import os
+import sys
+import time
+from pathlib import Path
 
 import jax
 
@@ -64,6 +69,71 @@ def materialize(tree):
     return jax.lax.optimization_barrier(tree)
 
 
+# ---- compile notices -------------------------------------------------------------------------
+
+#: callbacks of :func:`watch_compiles` (empty unless a program asked: the library prints nothing)
+_COMPILE_WATCHERS: list = []
+
+
+@contextlib.contextmanager
+def watch_compiles(callback):
+    """Call ``callback(event, name, seconds)`` around every compile of the package's jitted
+    functions in the block: ``("start", name, 0.0)`` when one starts tracing (a compile follows),
+    ``("done", name, seconds)`` when the call that compiled returns (trace + compile, or a load from
+    the persistent cache).  How the CLI says "compiling…" and keeps its ETA free of compile time."""
+    _COMPILE_WATCHERS.append(callback)
+    try:
+        yield
+    finally:
+        _COMPILE_WATCHERS.remove(callback)
+
+
+def _notify(event: str, name: str, seconds: float = 0.0) -> None:
+    for cb in list(_COMPILE_WATCHERS):
+        cb(event, name, seconds)
+
+
+# ---- the persistent compilation cache ----------------------------------------------------------
+
+#: the environment variable that moves the cache (a folder) or turns it off (``off``)
+CACHE_ENV = "MUBOT_JAX_CACHE_DIR"
+
+
+def default_cache_dir() -> Path:
+    """The per-user cache folder the platform expects: ``$XDG_CACHE_HOME`` or ``~/.cache`` on
+    Linux, ``~/Library/Caches`` on macOS, ``%LOCALAPPDATA%`` on Windows; then ``mubot-jax/xla``."""
+    if sys.platform == "darwin":
+        base = Path.home() / "Library" / "Caches"
+    elif os.name == "nt":
+        base = Path(os.environ.get("LOCALAPPDATA") or Path.home() / "AppData" / "Local")
+    else:
+        base = Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache")
+    return base / "mubot-jax" / "xla"
+
+
+def enable_compilation_cache(path=None) -> Path | None:
+    """Turn on JAX's persistent compilation cache in ``path`` (default: ``$MUBOT_JAX_CACHE_DIR``,
+    else :func:`default_cache_dir`; ``"off"`` turns it off).  Returns the folder, or None when off.
+
+    This sets JAX's global configuration, so the library never calls it on import: the CLI calls it
+    for its own process, and a notebook or script opts in with one call.  A rollout kernel that
+    took 12 s to compile then loads in well under a second in the next process.
+    """
+    choice = path if path is not None else os.environ.get(CACHE_ENV)
+    if choice is not None and str(choice).strip().lower() in ("off", "none", "0", ""):
+        return None
+    folder = Path(choice).expanduser() if choice is not None else default_cache_dir()
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+    except OSError:  # an unwritable cache is no reason to stop: compile as without one
+        return None
+    jax.config.update("jax_compilation_cache_dir", str(folder))
+    # every kernel here takes seconds to compile; cache them all (JAX's default threshold is 1 s)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
+    jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    return folder
+
+
 class _BackendJit:
     """``jax.jit`` compiled with :data:`CPU_COMPILER_OPTIONS` on the CPU, plain elsewhere.
 
@@ -82,6 +152,7 @@ class _BackendJit:
         @functools.wraps(fun)
         def counted(*args, **kw):
             self.traces += 1
+            _notify("start", fun.__name__)
             return fun(*args, **kw)
 
         self._fun = counted
@@ -108,12 +179,16 @@ class _BackendJit:
         # no public query (a tracer among the arguments is not it: under a top-level vmap the
         # options still apply, and inside a user's jit the arguments may all be constants).  So
         # ask JAX: it refuses the options at once, before anything is staged, if this is nested.
+        traces, t0 = self.traces, time.perf_counter()
         try:
-            return self._get()(*args, **kwargs)
+            out = self._get()(*args, **kwargs)
         except ValueError as exc:
             if "compiler_options" not in str(exc):
                 raise
-        return self._get_nested()(*args, **kwargs)
+            return self._get_nested()(*args, **kwargs)
+        if self.traces != traces and _COMPILE_WATCHERS:
+            _notify("done", self.__name__, time.perf_counter() - t0)
+        return out
 
     def lower(self, *args, **kwargs):
         return self._get().lower(*args, **kwargs)

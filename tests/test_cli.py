@@ -272,7 +272,50 @@ def test_a_signal_ends_a_sweep_at_once_with_one_line(tmp_path, sig, code, word):
     _, err = proc.communicate(timeout=120)
     assert time.monotonic() - sent < 5.0, "the signal took more than 5 s to act"
     assert proc.returncode == code, err
-    lines = [ln for ln in err.strip().splitlines() if ln.strip()]
+    from mubot_jax.cli import is_compile_notice
+
+    lines = [ln for ln in err.strip().splitlines() if ln.strip() and not is_compile_notice(ln)]
     assert lines == [f"mubot-jax sweep: {word} (rerun the same command to continue)"], err
     done = subprocess.run(cmd, capture_output=True, text=True, timeout=600)
     assert done.returncode == 0, done.stderr
+
+
+def test_the_compile_cache_serves_the_second_run_and_can_be_turned_off(tmp_path):
+    """The first `simulate` fills the persistent cache; the second adds nothing (every kernel is
+    served from it); `--compile-cache off` writes no cache at all."""
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}
+    cache = tmp_path / "cache"
+    cmd = [sys.executable, "-m", "mubot_jax.cli", "--compile-cache", str(cache), "simulate", "--noa", "1",
+           "--duration", "0.2", "--window", "0.1"]
+    first = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert first.returncode == 0, first.stderr
+    entries = sorted(p.name for p in cache.iterdir())
+    assert entries, "nothing was cached"
+    second = subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=300)
+    assert second.returncode == 0 and sorted(p.name for p in cache.iterdir()) == entries
+    assert second.stdout.splitlines()[-1] == first.stdout.splitlines()[-1]  # the same speed
+    off = tmp_path / "off"
+    env_off = {**env, "MUBOT_JAX_CACHE_DIR": str(off)}
+    cmd_off = [a if a != str(cache) else "off" for a in cmd]
+    assert subprocess.run(cmd_off, capture_output=True, text=True, env=env_off, timeout=300).returncode == 0
+    assert not off.exists()
+
+
+def test_a_slow_compile_is_announced_with_its_time():
+    import io
+
+    import jax.numpy as jnp
+
+    from mubot_jax import xla
+    from mubot_jax.cli import _CompileNotices, is_compile_notice
+
+    stream = io.StringIO()
+    notices = _CompileNotices(stream)
+    notices.DELAY_S = 0.0  # announce at once (the CLI waits a second, so quick loads stay silent)
+    f = xla.jit(lambda x: jnp.sin(x) * 2)
+    with xla.watch_compiles(notices):
+        f(jnp.ones(3)).block_until_ready()
+        f(jnp.ones(3)).block_until_ready()  # compiled already: no second notice
+    lines = stream.getvalue().splitlines()
+    assert len(lines) == 2 and lines[0].startswith("compiling <lambda>") and "compiled in" in lines[1], lines
+    assert all(is_compile_notice(ln) for ln in lines)

@@ -20,6 +20,7 @@ import numpy as np
 import pytest
 
 from fault_catalogue import CLI_CASES, TINY_SWEEP, api_cases, prepare_inputs
+from mubot_jax.cli import is_compile_notice
 from mubot_jax.cli import main as _main
 from mubot_jax.study.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
 from mubot_jax.study.sweep import SweepSettings, run_sweep
@@ -37,7 +38,9 @@ def main(argv) -> int:
 
 
 def _one_line(err: str) -> str:
-    lines = err.strip().splitlines()
+    """The one line of a refusal (the CLI's compile notices, which precede a refusal after work,
+    left out)."""
+    lines = [ln for ln in err.strip().splitlines() if ln.strip() and not is_compile_notice(ln)]
     assert len(lines) == 1, err
     assert "Traceback" not in err
     return lines[0]

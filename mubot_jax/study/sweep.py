@@ -31,6 +31,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..optimise import ephe
+from ..xla import watch_compiles
 from ..optimise.gait_space import check_seed
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, vector_to_gait
@@ -587,17 +588,24 @@ def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log
     if progress:
         from tqdm.auto import tqdm
 
+        # smoothing=0: the rate is the average over the whole run, from which compile time is taken
+        # out below, so the ETA does not jump when a compile stalls the bar
         pbar = tqdm(total=settings.updates * n_groups, initial=done0, desc="EPHE updates", unit="upd",
-                    file=log, dynamic_ncols=True)
+                    file=log, dynamic_ncols=True, smoothing=0)
     budget = None if stop_after_updates is None else [int(stop_after_updates)]
     t0 = time.perf_counter()
     n_roll = 0
+    def compile_time_out_of_eta(event, name, seconds):
+        if pbar is not None and event == "done":
+            pbar.start_t += seconds  # tqdm's rate is n / (now - start_t): compiles are left out
+
     try:
-        for noa in settings.noa:
-            n, stopped = _run_group(settings, out, noa, pbar, budget, callback)
-            n_roll += n
-            if stopped:
-                return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
+        with watch_compiles(compile_time_out_of_eta):
+            for noa in settings.noa:
+                n, stopped = _run_group(settings, out, noa, pbar, budget, callback)
+                n_roll += n
+                if stopped:
+                    return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
     finally:
         if pbar is not None:
             pbar.close()
