@@ -100,19 +100,28 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
-def build_parser() -> argparse.ArgumentParser:
-    parser = _Parser(prog="mubot-jax", description="μBot swimming simulator and gait optimiser (JAX).")
-    parser.add_argument("--version", action="version", version=f"mubot-jax {__version__}")
-    parser.add_argument("--compile-cache", metavar="DIR|off", default=None,
+def _add_global_flags(parser, default) -> None:
+    """The flags every command takes, before or after the command name (after it, argparse.SUPPRESS
+    as the default keeps a value given before it)."""
+    parser.add_argument("--compile-cache", metavar="DIR|off", default=default,
                         help="JAX's persistent compilation cache: compiled kernels are kept here and loaded by the "
                         "next run instead of recompiled (default: $MUBOT_JAX_CACHE_DIR, else the per-user cache "
                         "folder, e.g. ~/.cache/mubot-jax/xla; 'off' disables it)")
-    parser.add_argument("--quiet-compile", action="store_true", help="no 'compiling…' notices")
+    parser.add_argument("--quiet-compile", action="store_true", default=False if default is None else default,
+                        help="no 'compiling…' notices")
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = _Parser(prog="mubot-jax", description="μBot swimming simulator and gait optimiser (JAX).")
+    parser.add_argument("--version", action="version", version=f"mubot-jax {__version__}")
+    _add_global_flags(parser, None)
     sub = parser.add_subparsers(dest="command", required=True, parser_class=_Parser)
     for info in sorted(pkgutil.iter_modules(commands.__path__), key=lambda m: m.name):
         module = importlib.import_module(f"{commands.__name__}.{info.name}")
         if hasattr(module, "register"):
             module.register(sub)
+    for command in sub.choices.values():
+        _add_global_flags(command, argparse.SUPPRESS)
     return parser
 
 

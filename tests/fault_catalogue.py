@@ -32,6 +32,10 @@ def prepare_inputs(folder: Path) -> None:
     np.savez(folder / "zerobl.npz", t=np.arange(5.0), com=np.zeros((5, 2)), points=np.zeros((5, 5, 2)),
              **{**good, "body_length_m": 0.0})
     (folder / "notnpz.npz").write_text("not a zip")
+    (folder / "nogait.json").write_text('{"x": 1}')
+    (folder / "notjson.json").write_text("{not json")
+    (folder / "gait3.json").write_text('{"noa": 3, "gait": {"amplitude_V": [1, 1, 1], "phase_cycles": [0, 0.2, 0.4], '
+                                       '"frequency_Hz": 2.0}}')
     (folder / "rep" / "cases").mkdir(parents=True)
     (folder / "rep" / "cases" / "noa2_H_HM-4.json").write_text("{}")
 
@@ -74,6 +78,10 @@ CLI_CASES = [
     ("amplitude cap inf", ["sweep", "--quick", "--amplitude-max", "inf", "--out", "s3"], 2, "finite"),
     ("frequency band 0.5,inf", ["sweep", "--quick", "--frequency-band", "0.5,inf", "--out", "s4"], 2, "finite"),
     ("sweep of 10^7 updates", ["sweep", "--updates", "10000000", "--out", "s5"], 2, "refused"),
+    ("--gait file without a gait", ["simulate", "--gait", "nogait.json"], 2, "amplitude_V"),
+    ("--gait file that is not JSON", ["simulate", "--gait", "notjson.json"], 2, "not valid JSON"),
+    ("--gait file of another NoA", ["simulate", "--noa", "2", "--gait", "gait3.json"], 2, "--noa 3"),
+    ("--gait file missing", ["animate", "--gait", "missing.json", "--out", "a.gif"], 2, "no such file"),
     # output paths (the audit's item 6)
     ("sweep --out an existing file", ["sweep", "--quick", "--out", "afile"], 2, "is a file"),
     ("sweep --out a path under a file", ["sweep", "--quick", "--out", "afile/sub"], 2, "is a file"),

@@ -319,3 +319,19 @@ def test_a_slow_compile_is_announced_with_its_time():
     lines = stream.getvalue().splitlines()
     assert len(lines) == 2 and lines[0].startswith("compiling <lambda>") and "compiled in" in lines[1], lines
     assert all(is_compile_notice(ln) for ln in lines)
+
+
+def test_optimize_output_feeds_simulate_and_animate_with_gait(tmp_path, capsys):
+    """`optimize --out best.json` → `simulate --gait best.json` swims the optimiser's best gait: the
+    speed printed is the one optimize recorded for it."""
+    best = tmp_path / "best.json"
+    common = ["--noa", "1", "--duration", "0.4", "--window", "0.2", "--quiet-compile"]
+    assert run_cli(["optimize", "--method", "ephe", *common, "--steps", "1", "--rollouts", "4", "--out", str(best)]) == 0
+    recorded = json.loads(best.read_text())["best_reward_m_s"]
+    capsys.readouterr()
+    assert run_cli(["simulate", *common, "--gait", str(best)]) == 0
+    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("speed:")][0]
+    assert float(line.split()[1]) == pytest.approx(100 * recorded, rel=1e-6, abs=1e-3)
+    gif = tmp_path / "best.gif"
+    assert run_cli(["animate", *common, "--gait", str(best), "--out", str(gif), "--dpi", "20", "--no-progress"]) == 0
+    assert gif.is_file()

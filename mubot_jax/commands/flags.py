@@ -152,6 +152,10 @@ def add_gait_args(parser) -> None:
                     help="Ψ_2..Ψ_NoA in cycles, comma list of NoA-1 values (or NoA values, Ψ_1 ignored)")
     ph.add_argument("--phase-lag", type=float, default=None,
                     help=f"one phase lag per joint in cycles: Ψ_j = -(j-1)·lag mod 1 (default {DEFAULT_PHASE_LAG})")
+    g.add_argument("--gait", default=None, metavar="FILE.json", type=path_type,
+                   help="take the gait from a JSON file instead: the output of 'mubot-jax optimize --out', or any "
+                        "record with amplitude_V, phase_cycles and frequency_Hz (replaces --amplitude, --phase, "
+                        "--phase-lag and --frequency)")
     g.add_argument("--frequency", type=float, default=DEFAULT_FREQUENCY,
                    help=f"input frequency f, Hz, > 0 and resolved by at least 10 steps of --dt per cycle "
                         f"(default {DEFAULT_FREQUENCY})")
@@ -241,8 +245,32 @@ def build_model(args):
     return model, labels
 
 
+def load_gait_file(path: str, noa: int):
+    """The gait in a JSON file (``optimize --out``'s, whose ``gait`` entry is used, or a bare gait
+    record), checked to have ``noa`` actuators; one-line errors naming the file."""
+    from ..physics.gait import gait_from_dict
+    from ..study.io import read_json
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"--gait: no such file: {path!r}")
+    doc = read_json(path, "gait record")
+    record = doc.get("gait", doc) if isinstance(doc, dict) else doc
+    if not isinstance(record, dict):
+        raise UsageError(f"--gait {path!r} holds no gait record (amplitude_V, phase_cycles, frequency_Hz)")
+    try:
+        gait = gait_from_dict(record)
+    except ValueError as exc:
+        raise UsageError(f"--gait {path!r}: {exc}") from None
+    if gait.noa != noa:
+        hint = f" (the file's model: --noa {doc['noa']})" if isinstance(doc, dict) and "noa" in doc else ""
+        raise UsageError(f"--gait {path!r} holds a gait for NoA={gait.noa}, but the model has NoA={noa}{hint}")
+    return gait
+
+
 def build_gait(args, noa: int):
     """Namespace (of :func:`add_gait_args`) → a checked gait for NoA actuators."""
+    if getattr(args, "gait", None) is not None:
+        return load_gait_file(args.gait, noa)
     amplitude = parse_floats(args.amplitude, "--amplitude")
     if len(amplitude) == 1:
         amplitude = amplitude * noa

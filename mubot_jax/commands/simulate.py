@@ -2,7 +2,7 @@
 
 Example::
 
-    mubot-jax simulate --noa 4 --stiffness H --hm 3 --amplitude 4 --phase 0.75,0.5,0.25 \\
+    mubot-jax simulate --noa 4 --stiffness H --hm 3 --amplitude 2.4 --phase 0.75,0.5,0.25 \\
         --frequency 2 --out swim.npz
 """
 
