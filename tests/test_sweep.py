@@ -58,6 +58,7 @@ def test_quick_sweep_files_and_fields(quick_dir):
     assert case["stiffness_nm_per_rad"] == pytest.approx(1.0e-3) and case["k_hat_nmm"] == pytest.approx(1 / 16)
     assert case["static_joint_amplitude_rad"] == pytest.approx(1.26e-3 * cfg["amplitude_max"] / (10.0 * 1.0e-3))
     assert "wavelength_midline_m" in s and "wavelength_midline_m" in d["repeats"][0]["analysis"]
+
     rows = list(csv.DictReader((quick_dir / "results.csv").open()))
     assert len(rows) == 4 and {r["hm"] for r in rows} == {"HM-3", "HM-4"}
     for r in rows:
@@ -71,6 +72,22 @@ def test_quick_sweep_files_and_fields(quick_dir):
         c = cases[i]["case"]
         assert (f"| {tag} case | NoA {c['noa']} {c['hm']} {c['stiffness']}: {speeds[i]:.3g} cm/s" in md), tag
     assert "NoA 6 HM-4 H: 13.3 cm/s, 0.6 BL/s" in md and "NoA 2 HM-2 H: 4.32 cm/s, 0.37 BL/s" in md
+
+
+def test_results_csv_has_one_number_per_cell_and_no_always_zero_columns(quick_dir):
+    """One column per actuator for the gait (not a space-separated list in a string cell), equal to
+    the case records' gait; the tail torques of pressure and friction, zero by construction
+    (axial forces, no moment about the fin joint), are not columns; every cell is one number."""
+    rows = list(csv.DictReader((quick_dir / "results.csv").open()))
+    assert rows and not [k for k in rows[0] if k in ("amplitude_V", "phase_cycles")]
+    assert "tail_torque_pressure_uNm" not in rows[0] and "tail_torque_friction_uNm" not in rows[0]
+    for r in rows:
+        for k, v in r.items():
+            assert " " not in v and (v == "" or k in ("stiffness", "hm") or math.isfinite(float(v))), (k, v)
+        rec = json.loads((quick_dir / "cases" / f"noa{r['noa']}_{r['stiffness']}_{r['hm']}.json").read_text())
+        gait = rec["repeats"][int(r["repeat"])]["best_gait"]
+        assert [float(r[f"amplitude_V_{j + 1}"]) for j in range(2)] == pytest.approx(gait["amplitude_V"], rel=1e-5)
+        assert [float(r[f"phase_cycles_{j + 1}"]) for j in range(2)] == pytest.approx(gait["phase_cycles"], rel=1e-5, abs=1e-6)
 
 
 def test_resume_after_interruption_is_bit_identical(quick_dir, tmp_path):
@@ -245,10 +262,19 @@ def test_folder_from_before_the_package_move_resumes_and_reports_bit_identically
     new_rows = list(csv.DictReader((out / "results.csv").open()))
     old_rows = list(csv.DictReader((ref / "results.csv").open()))
     assert len(new_rows) == len(old_rows)
+    # since analysis version 3 the gait has one column per actuator and the two tail torques that
+    # are zero by construction (axial forces) are gone; every other old column keeps its place
+    # (relative order) and its exact text
     old_cols = list(old_rows[0])
-    assert list(new_rows[0])[: len(old_cols)] == old_cols  # new columns only at the end
+    split, dead = ("amplitude_V", "phase_cycles"), ("tail_torque_pressure_uNm", "tail_torque_friction_uNm")
+    kept = [k for k in old_cols if k not in split + dead]
+    assert [k for k in new_rows[0] if k in kept] == kept and not set(split + dead) & set(new_rows[0])
     for a, b in zip(new_rows, old_rows):
-        assert {k: a[k] for k in old_cols} == b
+        assert {k: a[k] for k in kept} == {k: b[k] for k in kept}
+        for k in split:
+            cells = [a[f"{k}_{j}"] for j in range(1, 3)]
+            assert [float(f"{float(c):.4g}") for c in cells] == [float(v) for v in b[k].split()]
+        assert all(float(b[k]) == 0.0 for k in dead)
     a, b = np.load(out / "checkpoints" / "noa2.npz"), np.load(ref / "checkpoints" / "noa2.npz")
     assert sorted(a.files) == sorted(b.files)
     for k in a.files:

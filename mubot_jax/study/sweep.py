@@ -448,19 +448,44 @@ def _finalize_group(settings, out, noa):
                 "noa": noa, "stiffness": s, "hm": h, "repeat": rp["repeat"],
                 "speed_cm_s": rp["final_speed_cm_s"], "speed_BL_s": rp["final_speed_BL_s"],
                 "frequency_Hz": rp["best_gait"]["frequency_Hz"],
-                "amplitude_V": " ".join(f"{v:.4g}" for v in rp["best_gait"]["amplitude_V"]),
-                "phase_cycles": " ".join(f"{v:.4g}" for v in rp["best_gait"]["phase_cycles"]),
+                # one column per actuator (filled up to the sweep's largest NoA by _csv_rows)
+                **{f"amplitude_V_{j + 1}": float(v) for j, v in enumerate(rp["best_gait"]["amplitude_V"])},
+                **{f"phase_cycles_{j + 1}": float(v) for j, v in enumerate(rp["best_gait"]["phase_cycles"])},
                 "wavelength_cm": (a.get("wavelength_m") or float("nan")) * 100,
                 "waves_per_segment": a.get("waves_per_segment"),
                 "A_bar_over_l": a.get("A_bar_over_l"), "U_over_lf": a.get("U_over_lf"),
                 **{f"thrust_{k}_mN": v * 1e3 for k, v in (a.get("thrust_total_N") or {}).items()},
-                **{f"tail_torque_{k}_uNm": v * 1e6 for k, v in (a.get("tail_torque_rms_Nm") or {}).items()},
+                **{f"tail_torque_{k}_uNm": v * 1e6 for k, v in (a.get("tail_torque_rms_Nm") or {}).items()
+                   if k not in AXIAL_MECHANISMS},
                 "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
                 # columns added after format 1's first folders: at the end, so the old ones keep their places
                 "wavelength_midline_cm": (a.get("wavelength_midline_m") or float("nan")) * 100,
                 "static_joint_amplitude_rad": static_joint,
             })
     return rows
+
+
+#: mechanisms whose force on the fin has no moment about the fin joint: Eq. 5's boundary pressure
+#: acts on the AMV planes normal to the link axis and Eq. 7's friction along it, so their tail
+#: torques are zero by construction — kept in the case records, left out of results.csv
+AXIAL_MECHANISMS = ("pressure", "friction")
+
+
+def _csv_rows(rows: list, max_noa: int) -> list:
+    """The rows of results.csv with the per-actuator columns of every NoA in the same place (blank
+    beyond a row's own NoA): amplitude_V_1..N, then phase_cycles_1..N, where the gait goes."""
+    out = []
+    for r in rows:
+        row = {}
+        for k, v in r.items():
+            if k.startswith(("amplitude_V_", "phase_cycles_")):
+                continue
+            if k == "wavelength_cm":  # the gait's columns go just before the analysis
+                row.update({f"amplitude_V_{j}": r.get(f"amplitude_V_{j}") for j in range(1, max_noa + 1)})
+                row.update({f"phase_cycles_{j}": r.get(f"phase_cycles_{j}") for j in range(1, max_noa + 1)})
+            row[k] = v
+        out.append(row)
+    return out
 
 
 #: what every case record holds (the report, the scorecard and the calibration read these); a
@@ -519,7 +544,7 @@ def cases_without_result(out, settings: "SweepSettings") -> list:
 FINISHED_FILE = "finished.json"
 #: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change, so that finished
 #: folders are re-analysed once by the new code instead of being served stale
-ANALYSIS_VERSION = 2
+ANALYSIS_VERSION = 3  # 3: results.csv with one column per actuator, no always-zero torques
 
 
 def _finished_record(settings: SweepSettings) -> dict:
@@ -620,7 +645,7 @@ def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log
     rows = []
     for noa in settings.noa:
         rows += _finalize_group(settings, out, noa)
-    write_csv(out / "results.csv", rows)
+    write_csv(out / "results.csv", _csv_rows(rows, max(settings.noa)))
     _mark_finished(out, settings)
     wall = time.perf_counter() - t0
     rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
