@@ -142,10 +142,10 @@ def test_bad_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch)
 
 
 def test_mp4_without_ffmpeg_is_one_line(capsys, tmp_path, saved_swim):
-    from matplotlib import animation as manim
+    from mubot_jax.study.animation import ffmpeg_path
 
-    if manim.writers.is_available("ffmpeg"):
-        pytest.skip("ffmpeg is installed")
+    if ffmpeg_path() is not None:
+        pytest.skip("ffmpeg is installed (on PATH or through imageio-ffmpeg)")
     assert run_cli(["animate", "--from-npz", str(saved_swim[0]), "--out", str(tmp_path / "a.mp4")]) == 2
     err = capsys.readouterr().err.strip()
     assert "ffmpeg" in err and "\n" not in err

@@ -70,8 +70,8 @@ def record(noa, st, hm, speed_cm_s):
     return {"case": {"name": case_name(noa, st, hm), "noa": noa, "stiffness": st, "hm": hm,
                      "ca": 0.0 if hm == "HM-1" else 1.0, "segment_length_m": SEG, "body_length_m": bl},
             "summary": summary,
-            "repeats": [{"repeat": 0, "learning_curve": {"max_reward": [0.01, speed_cm_s / 100]},
-                         "analysis": analysis}]}
+            "repeats": [{"repeat": 0, "final_speed_cm_s": speed_cm_s, "best_gait": {},
+                         "learning_curve": {"max_reward": [0.01, speed_cm_s / 100]}, "analysis": analysis}]}
 
 
 def paper_like():
@@ -296,7 +296,7 @@ def test_the_sweep_command_prints_the_scorecard_after_its_report(tmp_path, capsy
     (tmp_path / "cases").mkdir()
     for c in paper_like():
         (tmp_path / "cases" / f"{c['case']['name']}.json").write_text(json.dumps(c))
-    monkeypatch.setattr(sweep, "run_sweep", lambda *a, **k: {"complete": True})
+    monkeypatch.setattr(sweep, "run_sweep", lambda *a, **k: {"complete": True, "no_result": []})
     capsys.readouterr()
     assert main(["sweep", "--out", str(tmp_path), "--no-progress"]) == 0
     out = capsys.readouterr().out

@@ -19,7 +19,8 @@ def register(subparsers) -> None:
         "animate",
         help="render a swim to .gif or .mp4",
         description="Render a top view of one swim (chain, fin, centre-of-mass trail, camera following "
-                    "the robot).  .gif needs only Pillow; .mp4 needs ffmpeg on PATH.",
+                    "the robot).  .gif needs only Pillow (at most 50 frames/s: a faster --fps keeps every k-th sample); "
+                    ".mp4 needs ffmpeg on PATH or pip install 'mubot-jax[movie]' (imageio-ffmpeg).",
     )
     flags.add_model_gait_args(p)
     from ..study.animation import FPS_RANGE, MAX_FRAME_PIXELS
@@ -37,7 +38,7 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..study.animation import check_dpi, check_fps, movie_writer, render
+    from ..study.animation import check_dpi, check_fps, frame_plan, movie_writer, render, swim_title
 
     flags.check_out_path(args.out, (".gif", ".mp4"))
     try:
@@ -54,7 +55,9 @@ def run(args) -> int:
         frequency = float(data["frequency"])
         body_length = float(data["body_length_m"])
         speed = float(data["speed_m_s"])
-        title = f"μBot NoA {int(data['noa'])}, f = {frequency:.3g} Hz ({os.path.basename(args.from_npz)})"
+        # files written before hm/stiffness_label were stored read as custom
+        hm, st = (str(data[k]) if k in data else "" for k in ("hm", "stiffness_label"))
+        title = swim_title(int(data["noa"]), hm, st, frequency, source=os.path.basename(args.from_npz))
         print(f"loaded {args.from_npz}: {len(t)} samples, {t[-1]:g} s")
     else:
         import numpy as np
@@ -72,10 +75,11 @@ def run(args) -> int:
         speed = float(rollout.reward(model, gait, options=options))
         frequency = float(gait.frequency)
         body_length = float(model.body_length)
-        title = f"μBot NoA {model.noa}, f = {frequency:.3g} Hz"
+        title = swim_title(model.noa, labels.get("hm"), labels.get("stiffness"), frequency)
         print(flags.speed_line(speed, body_length))
     sys.stdout.flush()
     render(t, points, com, args.out, fps=args.fps, frequency=frequency, body_length=body_length,
            title=title, speed=speed, progress=not args.no_progress, dpi=args.dpi)
-    print(f"wrote {args.out} ({len(t)} frames)")
+    stride, fps = frame_plan(t, args.out, args.fps)
+    print(f"wrote {args.out} ({len(range(0, len(t), stride))} frames at {fps:.3g} frames/s)")
     return 0

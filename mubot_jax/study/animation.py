@@ -8,11 +8,26 @@
 Each frame shows the chain from above (head, body segments and peduncle as thick dark lines, the
 caudal fin in orange, joints as dots), the centre-of-mass trail, the time and the running speed
 (COM displacement over the last gait period).  The camera follows the centre of mass.
+
+Frame timing.  A GIF stores each frame's delay in whole centiseconds, and browsers show a delay
+under 20 ms as 100 ms; matplotlib's own Pillow writer writes ``int(1000 / fps)`` ms, which Pillow
+truncates to centiseconds, so a real-time rate a hair above 25 fps (1/0.039999… s) became 30-ms
+frames and the movie played 1.33× fast.  Here every GIF frame gets its own delay
+(:func:`gif_durations`): frame i ends at ``round(i · 100 / fps)`` cs, so the movie's clock is never
+more than 5 ms off the requested rate (25, 50, 20, 10 fps: equal delays, exactly), and a GIF shows
+at most :data:`GIF_MAX_FPS` frames a second: a faster rate keeps every k-th sample so that the
+movie still plays at the requested speed.  MP4 stores the rate itself (up to 100 frames/s).
+
+MP4 needs an ffmpeg: the one on PATH (or matplotlib's ``animation.ffmpeg_path``), else the binary
+of the optional ``imageio-ffmpeg`` package (``pip install "mubot-jax[movie]"``), pointed to only
+for the duration of the save (matplotlib's global settings are left as they were).
 """
 
 from __future__ import annotations
 
+import math
 import os
+import shutil
 
 import numpy as np
 
@@ -21,18 +36,119 @@ FIN_COLOUR = "#f28e2b"
 TRAIL_COLOUR = "#59a14f"
 
 
+#: the most frames a second a GIF shows: delays are whole centiseconds and browsers show delays
+#: under 20 ms as 100 ms
+GIF_MAX_FPS = 50.0
+#: the most frames a second an MP4 is written at
+MP4_MAX_FPS = 100.0
+
+
+def gif_durations(n_frames: int, fps: float) -> list:
+    """Per-frame delays (ms, multiples of 10) of an ``n_frames`` GIF at ``fps``: frame i ends at
+    ``round(i · 100 / fps)`` centiseconds, so the running time never drifts more than 5 ms from
+    ``i / fps`` (equal delays when 1000/fps is a multiple of 10 ms)."""
+    ends = np.round(np.arange(1, n_frames + 1) * 100.0 / float(fps))
+    return [int(d) * 10 for d in np.diff(ends, prepend=0.0)]
+
+
+def ffmpeg_path() -> str | None:
+    """The ffmpeg an .mp4 is written with: matplotlib's ``animation.ffmpeg_path`` when it is found
+    (``ffmpeg`` on PATH by default), else the binary of the optional ``imageio-ffmpeg`` package,
+    else None."""
+    import matplotlib
+
+    exe = shutil.which(str(matplotlib.rcParams["animation.ffmpeg_path"]))
+    if exe:
+        return exe
+    try:
+        import imageio_ffmpeg
+    except ImportError:
+        return None
+    try:
+        return imageio_ffmpeg.get_ffmpeg_exe()
+    except RuntimeError:  # the package without its binary
+        return None
+
+
+def _gif_writer(fps: float):
+    """A Pillow GIF writer that gives each frame its delay from :func:`gif_durations`."""
+    from io import BytesIO
+
+    from matplotlib import animation as manim
+    from PIL import Image
+
+    class GifWriter(manim.AbstractMovieWriter):
+        def setup(self, fig, outfile, dpi=None):
+            super().setup(fig, outfile, dpi=dpi)
+            self.frames = []
+
+        def grab_frame(self, **savefig_kwargs):
+            buf = BytesIO()
+            self.fig.savefig(buf, **{**savefig_kwargs, "format": "rgba", "dpi": self.dpi})
+            im = Image.frombuffer("RGBA", self.frame_size, buf.getbuffer(), "raw", "RGBA", 0, 1)
+            self.frames.append(im if im.getextrema()[3][0] < 255 else im.convert("RGB"))
+
+        def finish(self):
+            self.frames[0].save(self.outfile, save_all=True, append_images=self.frames[1:],
+                                duration=gif_durations(len(self.frames), self.fps), loop=0)
+
+    return GifWriter(fps=fps)
+
+
 def movie_writer(path: str, fps: float):
-    """The matplotlib movie writer for ``path``'s suffix (.gif: Pillow, .mp4: ffmpeg); ValueError otherwise."""
+    """The matplotlib movie writer for ``path``'s suffix (.gif: Pillow with per-frame delays, .mp4:
+    ffmpeg); ValueError for another suffix, or an .mp4 without any ffmpeg."""
     from matplotlib import animation as manim
 
     ext = os.path.splitext(path)[1].lower()
     if ext == ".gif":
-        return manim.PillowWriter(fps=fps)
+        return _gif_writer(fps)
     if ext == ".mp4":
-        if not manim.writers.is_available("ffmpeg"):
-            raise ValueError("writing .mp4 needs ffmpeg on PATH (not found); install ffmpeg or write a .gif")
+        if ffmpeg_path() is None:
+            raise ValueError("writing .mp4 needs ffmpeg (not found on PATH, and imageio-ffmpeg is not installed); "
+                             "install ffmpeg, or pip install 'mubot-jax[movie]', or write a .gif")
         return manim.FFMpegWriter(fps=fps, codec="libx264", extra_args=["-pix_fmt", "yuv420p"])
     raise ValueError(f"animation path must end in .gif or .mp4, got {path!r}")
+
+
+def frame_plan(t, path, fps: float | None = None) -> tuple:
+    """``(stride, file_fps)`` of a movie of samples ``t`` at ``path``: ``fps`` samples a second of
+    movie (default: real time), shown as every ``stride``-th sample at ``file_fps`` frames a second
+    (at most :data:`GIF_MAX_FPS` for a GIF, :data:`MP4_MAX_FPS` for an MP4)."""
+    t = np.asarray(t, dtype=float)
+    if fps is None:  # real time
+        rate = 1.0 / (t[1] - t[0]) if len(t) > 1 else 25.0
+        rate = max(rate, FPS_RANGE[0])
+    else:
+        rate = check_fps(fps)
+    top = GIF_MAX_FPS if os.path.splitext(str(path))[1].lower() == ".gif" else MP4_MAX_FPS
+    stride = max(1, math.ceil(rate / top - 1e-9))
+    return stride, rate / stride
+
+
+def swim_title(noa, hm=None, stiffness=None, frequency=None, source=None) -> str:
+    """The title of a swim's movie: ``μBot NoA 4, HM-3, stiffness H, f = 2 Hz (source)``; ``hm`` or
+    ``stiffness`` empty or None: custom."""
+    parts = [f"μBot NoA {int(noa)}", str(hm) if hm else "custom C_a/C_p",
+             f"stiffness {stiffness}" if stiffness not in (None, "") else "custom stiffness"]
+    if frequency is not None:
+        parts.append(f"f = {float(frequency):.3g} Hz")
+    return ", ".join(parts) + (f" ({source})" if source else "")
+
+
+def model_labels(model) -> tuple:
+    """``(hm, stiffness)`` labels of ``model`` when it is one of Table I's presets (HM by C_a, C_p;
+    stiffness by K̂b under Eq. 13 as written), else ``""`` for the one that is not."""
+    from .protocol import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM
+
+    ca, cp = float(model.ca), float(model.cp)
+    hm = next((k for k, (a, p) in HYDRO_PRESETS.items() if abs(a - ca) < 1e-9 and abs(p - cp) < 1e-9), "")
+    try:
+        k_hat = float(model.normalized_stiffness_nmm)
+    except (TypeError, ValueError):
+        k_hat = float("nan")
+    st = next((k for k, v in STIFFNESS_PRESETS_NMM.items() if abs(v - k_hat) <= 1e-6 * v), "")
+    return hm, st
 
 
 def running_speed(t, com, period: float) -> np.ndarray:
@@ -47,7 +163,8 @@ def running_speed(t, com, period: float) -> np.ndarray:
     return out
 
 
-#: frame rates a movie can hold: GIF stores frame durations in 10-ms units in 16 bits
+#: sample rates (samples a second of movie) one can ask for; a GIF shows at most GIF_MAX_FPS frames
+#: a second of them (see the module's "Frame timing")
 FPS_RANGE = (0.1, 100.0)
 #: the largest frame side in pixels (a 6 in × 4 in figure at 1000 dpi)
 MAX_FRAME_PIXELS = 6000
@@ -80,7 +197,9 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
       t: (T,) sample times, s.
       points: (T, NoA+3, 2) world polyline, head tip first, fin tip last (m).
       com: (T, 2) centre of mass (m).
-      fps: frames per second of the file (default: real time, 1 / sample spacing).
+      fps: samples shown per second of movie (default: real time, 1 / sample spacing); above
+        :data:`GIF_MAX_FPS` (GIF) or :data:`MP4_MAX_FPS` (MP4) every k-th sample becomes a frame, so
+        that the movie keeps that speed.  GIF frame delays: :func:`gif_durations`.
       frequency: gait frequency (Hz), sets the running-speed averaging period (default 1 s).
       body_length: BL (m) for the camera's field of view and BL/s (default: chain length at t=0).
       title: a line of text at the top.
@@ -88,9 +207,10 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
       progress: show a tqdm bar over frames.
     Returns the path.
     """
+    import matplotlib
+    from matplotlib import animation as manim
     from matplotlib.backends.backend_agg import FigureCanvasAgg
     from matplotlib.figure import Figure
-    from matplotlib import animation as manim
 
     if progress:  # tqdm.auto warns in notebooks without ipywidgets even when disabled
         from tqdm.auto import tqdm
@@ -107,11 +227,10 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
                          f"{t.shape}, {points.shape}, {com.shape}")
     if not (np.all(np.isfinite(t)) and np.all(np.diff(t) > 0)):
         raise ValueError("animation needs finite, increasing sample times t")
-    if fps is None:  # real time, as far as a movie can show it
-        fps = float(np.clip(1.0 / (t[1] - t[0]), *FPS_RANGE)) if n > 1 else 25.0
-    fps = check_fps(fps)
+    stride, file_fps = frame_plan(t, path, fps)
     dpi = check_dpi(dpi, size)
-    writer = movie_writer(path, fps)  # fail early (ffmpeg missing, bad suffix) before drawing
+    writer = movie_writer(path, file_fps)  # fail early (ffmpeg missing, bad suffix) before drawing
+    frames = range(0, n, stride)
     if body_length is None:
         body_length = float(np.sum(np.linalg.norm(np.diff(points[0], axis=0), axis=-1)))
     if not (np.isfinite(body_length) and body_length > 0):
@@ -159,14 +278,17 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
         text.set_text("\n".join(lines))
         return body, fin, joints, trail, dot, text
 
-    anim = manim.FuncAnimation(fig, draw, frames=n, blit=False, repeat=False)
-    bar = tqdm(total=n, desc=f"rendering {os.path.basename(path)}", unit="frame", disable=not progress)
+    anim = manim.FuncAnimation(fig, draw, frames=frames, blit=False, repeat=False, cache_frame_data=False)
+    bar = tqdm(total=len(frames), desc=f"rendering {os.path.basename(path)}", unit="frame", disable=not progress)
+    # an .mp4's ffmpeg (PATH or imageio-ffmpeg) is named for this save only: no global rc change
+    rc = {"animation.ffmpeg_path": ffmpeg_path()} if isinstance(writer, manim.FFMpegWriter) else {}
     # written under a temp name beside the target and renamed when complete, like every results
     # file: an interrupted or failed render never leaves a truncated movie under the real name
     folder, name = os.path.split(os.path.abspath(path))
     tmp = os.path.join(folder, f".{name}.{os.getpid()}.partial{os.path.splitext(name)[1]}")
     try:
-        anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, total: bar.update(1))
+        with matplotlib.rc_context(rc):
+            anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, total: bar.update(1))
         os.replace(tmp, path)
     except BaseException as exc:
         if os.path.exists(tmp):
@@ -189,15 +311,15 @@ def animate(model, gait, traj, path, fps: float | None = None, progress: bool = 
       fps: frames per second (default: real time; one frame per stored sample).
       progress: tqdm progress bar over frames.
       speed: optional reward (m/s) to show.
-      title: optional title (default: NoA and gait frequency).
+      title: optional title (default: :func:`swim_title` — NoA, HM, stiffness, gait frequency).
     Raises:
-      ValueError: bad suffix, or .mp4 without ffmpeg.
+      ValueError: bad suffix, or .mp4 without ffmpeg (neither on PATH nor imageio-ffmpeg).
     """
     from ..physics.diagnostics import link_geometry
 
     points = np.asarray(link_geometry(model, traj))
     if title is None:
-        title = f"μBot NoA {model.noa}, f = {float(gait.frequency):.3g} Hz"
+        title = swim_title(model.noa, *model_labels(model), frequency=float(gait.frequency))
     return render(np.asarray(traj.t), points, np.asarray(traj.com), path, fps=fps,
                   frequency=float(gait.frequency), body_length=float(model.body_length), title=title,
                   speed=speed, progress=progress, dpi=dpi)

@@ -1,0 +1,67 @@
+"""One look for every figure of the study: a colour and a readable label per thrust mechanism, a
+colour per hydrodynamic model (HM) and a line style per stiffness, and the note that explains the
+``3M``-style tick codes.  The report (Figs. 4–7, learning curves), the animation and the notebooks
+all take their colours and labels from here, so that drag is the same green everywhere.
+
+    from mubot_jax.study.style import MECHANISM_COLOURS, mechanism_label
+    ax.bar(x, thrust["added_mass"], color=MECHANISM_COLOURS["added_mass"], label=mechanism_label("added_mass"))
+
+Mechanism colours are categorical (tableau); HM colours are ordinal (HM-1 → HM-4 adds added mass,
+then pressure) and drawn from a different hue range (plasma), so that an HM is never mistaken for
+a mechanism.
+"""
+
+from __future__ import annotations
+
+from ..physics.diagnostics import MECHANISMS
+
+#: Colour of each fluid mechanism (:data:`mubot_jax.physics.diagnostics.MECHANISMS`) and of the
+#: joint spring, which Fig. 6 draws beside them (tail torque).
+MECHANISM_COLOURS = {
+    "added_mass": "#1f77b4",  # tab:blue
+    "pressure": "#d62728",    # tab:red
+    "friction": "#7f7f7f",    # tab:gray
+    "drag": "#2ca02c",        # tab:green
+    "spring": "#9467bd",      # tab:purple
+}
+#: Legend label of each mechanism (words, never identifiers).
+MECHANISM_LABELS = {
+    "added_mass": "added mass",
+    "pressure": "pressure",
+    "friction": "friction",
+    "drag": "drag",
+    "spring": "joint spring",
+}
+assert set(MECHANISMS) <= set(MECHANISM_COLOURS) and set(MECHANISMS) <= set(MECHANISM_LABELS)
+
+#: Colour of each hydrodynamic model of Table I (ordinal: plasma, dark to light).
+HM_COLOURS = {"HM-1": "#0d0887", "HM-2": "#9c179e", "HM-3": "#ed7953", "HM-4": "#e8b000"}
+#: Marker of each hydrodynamic model (Fig. 7).
+HM_MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "D", "HM-4": "o"}
+#: Line style of each stiffness preset (H high, M medium, L low).
+STIFFNESS_STYLES = {"H": "-", "M": "--", "L": ":"}
+STIFFNESS_WORDS = {"H": "high", "M": "medium", "L": "low"}
+
+#: The explanation of the tick codes of Figs. 4–6 (``case_code``), printed on the figures.
+TICK_CODE_NOTE = ("tick code: HM number + stiffness, e.g. 3M = HM-3 at stiffness M "
+                  "(H high, M medium, L low)")
+
+
+def mechanism_label(name: str) -> str:
+    """The legend label of mechanism ``name`` (``added_mass`` → ``added mass``)."""
+    return MECHANISM_LABELS.get(name, name.replace("_", " "))
+
+
+def mechanism_colour(name: str) -> str:
+    return MECHANISM_COLOURS[name]
+
+
+def case_code(hm: str, stiffness: str) -> str:
+    """The tick code of one case: ``HM-3``, ``M`` → ``3M`` (explained by :data:`TICK_CODE_NOTE`)."""
+    return f"{hm[-1]}{stiffness}"
+
+
+def stiffness_label(stiffness: str) -> str:
+    """``M`` → ``stiffness M (medium)``."""
+    word = STIFFNESS_WORDS.get(stiffness)
+    return f"stiffness {stiffness}" + (f" ({word})" if word else "")
