@@ -24,17 +24,37 @@ paper's study (sweep, report, calibration, animation): :mod:`mubot_jax.study`.
 
 __version__ = "0.1.0"
 
-from .physics.diagnostics import Diagnostics, diagnose, link_geometry
-from .physics.gait import (Gait, gait_from_dict, gait_to_dict, gait_to_vector, make_gait, travelling_wave_gait,
-                           vector_to_gait, voltages)
-from .physics.model import Model, stack_models
-from .physics.rollout import SimOptions, State, Trajectory, batch_rewards, rest_state, reward, simulate
-from .study.protocol import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM, make_model
-from .xla import jit
+import importlib
 
-__all__ = [
-    "Diagnostics", "Gait", "HYDRO_PRESETS", "Model", "STIFFNESS_PRESETS_NMM", "SimOptions", "State",
-    "Trajectory", "batch_rewards", "diagnose", "gait_from_dict", "gait_to_dict", "gait_to_vector", "link_geometry",
-    "jit", "make_gait", "make_model", "rest_state", "reward", "simulate", "stack_models", "travelling_wave_gait",
-    "vector_to_gait", "voltages",
-]
+# The public names, loaded on first use (PEP 562): ``import mubot_jax`` stays cheap (no JAX) until a
+# name is touched, so the CLI can parse its arguments before JAX loads.  ``from mubot_jax import
+# make_model`` and ``mubot_jax.make_model`` work as with eager imports.
+_EXPORTS = {
+    "Diagnostics": ".physics.diagnostics", "diagnose": ".physics.diagnostics", "link_geometry": ".physics.diagnostics",
+    "Gait": ".physics.gait", "gait_from_dict": ".physics.gait", "gait_to_dict": ".physics.gait",
+    "gait_to_vector": ".physics.gait", "make_gait": ".physics.gait", "travelling_wave_gait": ".physics.gait",
+    "vector_to_gait": ".physics.gait", "voltages": ".physics.gait",
+    "Model": ".physics.model", "stack_models": ".physics.model",
+    "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
+    "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",
+    "simulate": ".physics.rollout",
+    "HYDRO_PRESETS": ".study.protocol", "STIFFNESS_PRESETS_NMM": ".study.protocol", "make_model": ".study.protocol",
+    "jit": ".xla",
+}
+_SUBPACKAGES = ("defaults", "xla", "physics", "optimise", "study", "commands", "cli")
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name):
+    if name in _EXPORTS:
+        value = getattr(importlib.import_module(_EXPORTS[name], __name__), name)
+        globals()[name] = value  # later look-ups are plain attribute reads
+        return value
+    if name in _SUBPACKAGES:
+        return importlib.import_module(f".{name}", __name__)
+    raise AttributeError(f"module 'mubot_jax' has no attribute {name!r}")
+
+
+def __dir__():
+    return sorted(set(globals()) | set(_EXPORTS) | set(_SUBPACKAGES))

@@ -11,7 +11,7 @@ from pathlib import Path
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "mubot_jax"
-LAYERS = ["xla", "physics", "optimise", "study", "commands", "cli"]  # bottom to top
+LAYERS = ["defaults", "xla", "physics", "optimise", "study", "commands", "cli"]  # bottom to top
 
 
 def _module_name(path: Path) -> str:

@@ -335,3 +335,40 @@ def test_optimize_output_feeds_simulate_and_animate_with_gait(tmp_path, capsys):
     gif = tmp_path / "best.gif"
     assert run_cli(["animate", *common, "--gait", str(best), "--out", str(gif), "--dpi", "20", "--no-progress"]) == 0
     assert gif.is_file()
+
+
+def test_arguments_are_parsed_and_checked_before_jax_loads():
+    """A mistyped flag, a bad value and --help are answered without importing JAX (which takes
+    seconds): the parser and its defaults need only mubot_jax.defaults."""
+    code = (
+        "import sys\n"
+        "from mubot_jax.cli import build_parser\n"
+        "p = build_parser()\n"
+        "for argv in (['simulate', '--bogus'], ['sweep', '--seed', '-1'], ['simulate', '--noa', '0'], ['sweep', '--help']):\n"
+        "    try:\n"
+        "        p.parse_args(argv)\n"
+        "    except SystemExit:\n"
+        "        pass\n"
+        "print('jax' in sys.modules, 'jaxlib' in sys.modules)\n"
+    )
+    proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stdout.strip().splitlines()[-1] == "False False", proc.stdout
+    assert "default 2,4,6" in proc.stdout and "default 2.49" in proc.stdout  # --help shows the API's defaults
+
+
+def test_the_cli_defaults_are_the_apis():
+    """mubot_jax.defaults is the one source: what the parser shows is what the API uses."""
+    import mubot_jax as mj
+    from mubot_jax.optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from mubot_jax.study.sweep import SweepSettings
+
+    args = build_parser().parse_args(["sweep"])
+    d = SweepSettings()
+    assert (d.amplitude_max, d.frequency_min, d.frequency_max) == (ephe.AMPLITUDE_MAX, ephe.FREQUENCY_MIN,
+                                                                   ephe.FREQUENCY_MAX)
+    o = build_parser().parse_args(["optimize"])
+    assert (o.rollouts, o.lr, o.dt, o.duration, o.window, o.resistance) == (
+        ephe.DEFAULT_ROLLOUTS, ga.DEFAULT_LEARNING_RATE, mj.SimOptions().dt, mj.SimOptions().duration,
+        mj.SimOptions().window, float(mj.make_model(noa=2).resistance))
+    assert args.out is None and ps.DEFAULT_UPDATES == d.updates

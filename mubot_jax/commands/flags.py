@@ -19,13 +19,11 @@ import os
 
 import numpy as np
 
-from ..physics import model as _model
-from ..physics.gait import make_gait
-from ..physics.rollout import SimOptions
-from ..study.protocol import PAPER_AR, PAPER_CD, PAPER_CF, make_model, parse_hm, parse_stiffness
+from .. import defaults as _d
 from . import UsageError
 
-_OPTS = SimOptions()
+# Only mubot_jax.defaults at import time: the parser is built, and the arguments checked, before JAX
+# loads (the functions that build models and gaits import the physics when they run).
 
 # Defaults of the hand-made travelling wave (mubot_jax.physics.gait.travelling_wave_gait).
 DEFAULT_AMPLITUDE = 3.0  # V
@@ -75,10 +73,8 @@ def noa_type(text) -> int:
 
 def seed_type(text) -> int:
     """``--seed``: an integer JAX keeps whole (0..2**32 - 1)."""
-    from ..optimise.gait_space import check_seed
-
     try:
-        return check_seed(int(text))
+        return _d.check_seed(int(text))
     except ValueError as exc:
         raise _argparse_error(str(exc) if text.strip().lstrip("-").isdigit() else f"expected an integer, got {text!r}") from None
 
@@ -135,11 +131,11 @@ def add_model_args(parser) -> None:
                    help="hydrodynamic preset 1-4 or HM-1..HM-4 (default HM-4 unless both --ca and --cp are given)")
     m.add_argument("--ca", type=float, default=None, help="added-mass coefficient C_a (overrides --hm)")
     m.add_argument("--cp", type=float, default=None, help="pressure coefficient C_p (overrides --hm)")
-    m.add_argument("--ar", type=float, default=PAPER_AR, help=f"segment aspect ratio AR = l/h (default {PAPER_AR:g})")
-    m.add_argument("--cf", type=float, default=PAPER_CF, help=f"friction coefficient C_f (default {PAPER_CF:g})")
-    m.add_argument("--cd", type=float, default=PAPER_CD, help=f"drag coefficient C_d (default {PAPER_CD:g})")
-    m.add_argument("--resistance", type=float, default=_model.COIL_RESISTANCE,
-                   help=f"coil resistance R, ohm (default {_model.COIL_RESISTANCE:g}, docs/calibration.md)")
+    m.add_argument("--ar", type=float, default=_d.PAPER_AR, help=f"segment aspect ratio AR = l/h (default {_d.PAPER_AR:g})")
+    m.add_argument("--cf", type=float, default=_d.PAPER_CF, help=f"friction coefficient C_f (default {_d.PAPER_CF:g})")
+    m.add_argument("--cd", type=float, default=_d.PAPER_CD, help=f"drag coefficient C_d (default {_d.PAPER_CD:g})")
+    m.add_argument("--resistance", type=float, default=_d.COIL_RESISTANCE,
+                   help=f"coil resistance R, ohm (default {_d.COIL_RESISTANCE:g}, docs/calibration.md)")
 
 
 def add_gait_args(parser) -> None:
@@ -164,17 +160,17 @@ def add_gait_args(parser) -> None:
 def add_integration_args(parser, *, save_every: bool = True) -> None:
     """Add the integration flags (defaults: :class:`~mubot_jax.physics.rollout.SimOptions`)."""
     s = parser.add_argument_group("integration")
-    s.add_argument("--duration", type=float, default=_OPTS.duration,
+    s.add_argument("--duration", type=float, default=_d.DURATION,
                    help=f"swim length, s, a whole number of --dt steps; work estimated over 24 h is refused "
-                        f"(default {_OPTS.duration:g}, the paper's)")
-    s.add_argument("--window", type=float, default=_OPTS.window,
-                   help=f"reward window at the end of the swim, s, 0 < window <= duration (default {_OPTS.window:g}, "
+                        f"(default {_d.DURATION:g}, the paper's)")
+    s.add_argument("--window", type=float, default=_d.WINDOW,
+                   help=f"reward window at the end of the swim, s, 0 < window <= duration (default {_d.WINDOW:g}, "
                         "the paper's)")
-    s.add_argument("--dt", type=float, default=_OPTS.dt, help=f"time step, s, > 0 (default {_OPTS.dt:g}, "
+    s.add_argument("--dt", type=float, default=_d.DT, help=f"time step, s, > 0 (default {_d.DT:g}, "
                    "docs/convergence.md)")
     if save_every:
-        s.add_argument("--save-every", type=positive_int_type, default=_OPTS.save_every,
-                       help=f"steps between stored samples, >= 1 (default {_OPTS.save_every})")
+        s.add_argument("--save-every", type=positive_int_type, default=_d.SAVE_EVERY,
+                       help=f"steps between stored samples, >= 1 (default {_d.SAVE_EVERY})")
 
 
 def _float_pair(text):
@@ -189,12 +185,10 @@ def _float_pair(text):
 
 def add_bounds_args(parser) -> None:
     """Add the optimisers' gait bounds (not in the paper; calibrated defaults, docs/calibration.md)."""
-    from ..optimise import ephe
-
     parser.add_argument("--amplitude-max", type=float, default=None,
-                        help=f"voltage amplitude cap e_max, V (default {ephe.AMPLITUDE_MAX:g}, calibrated)")
+                        help=f"voltage amplitude cap e_max, V (default {_d.AMPLITUDE_MAX:g}, calibrated)")
     parser.add_argument("--frequency-band", type=_float_pair, metavar="FMIN,FMAX", default=None,
-                        help=f"input frequency band, Hz (default {ephe.FREQUENCY_MIN:g},{ephe.FREQUENCY_MAX:g})")
+                        help=f"input frequency band, Hz (default {_d.FREQUENCY_MIN:g},{_d.FREQUENCY_MAX:g})")
 
 
 def bounds_from_args(args) -> dict:
@@ -233,6 +227,8 @@ def parse_floats(text, name: str) -> list[float]:
 def build_model(args):
     """Namespace (of :func:`add_model_args`) → ``(model, labels)``; ``labels`` holds the stiffness
     and HM labels for printing."""
+    from ..study.protocol import make_model, parse_hm, parse_stiffness
+
     stiffness = parse_stiffness(args.stiffness)
     hm = args.hm
     if hm is None and not (args.ca is not None and args.cp is not None):
@@ -269,6 +265,8 @@ def load_gait_file(path: str, noa: int):
 
 def build_gait(args, noa: int):
     """Namespace (of :func:`add_gait_args`) → a checked gait for NoA actuators."""
+    from ..physics.gait import make_gait
+
     if getattr(args, "gait", None) is not None:
         return load_gait_file(args.gait, noa)
     amplitude = parse_floats(args.amplitude, "--amplitude")
@@ -293,8 +291,10 @@ def build_gait(args, noa: int):
 
 def build_options(args) -> SimOptions:
     """Namespace (of :func:`add_integration_args`) → :class:`SimOptions` (validated there)."""
+    from ..physics.rollout import SimOptions
+
     return SimOptions(dt=args.dt, duration=args.duration, window=args.window,
-                      save_every=getattr(args, "save_every", _OPTS.save_every))
+                      save_every=getattr(args, "save_every", _d.SAVE_EVERY))
 
 
 def build(args):

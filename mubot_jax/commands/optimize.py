@@ -20,7 +20,7 @@ from . import UsageError, flags
 
 
 def register(subparsers) -> None:
-    from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from .. import defaults as d
 
     p = subparsers.add_parser(
         "optimize",
@@ -35,22 +35,22 @@ def register(subparsers) -> None:
     b = p.add_argument_group("gait bounds (both methods)")
     flags.add_bounds_args(b)
     p.add_argument("--steps", type=flags.positive_int_type, default=None,
-                   help=f"EPHE updates (default {ps.DEFAULT_UPDATES}) or gradient steps (default {ga.DEFAULT_STEPS})")
+                   help=f"EPHE updates (default {d.DEFAULT_UPDATES}) or gradient steps (default {d.DEFAULT_STEPS})")
     p.add_argument("--restarts", type=flags.positive_int_type, default=None,
-                   help=f"independent searches / gradient restarts (default {ps.DEFAULT_RESTARTS} for ephe, "
-                        f"{ga.DEFAULT_RESTARTS} for grad)")
+                   help=f"independent searches / gradient restarts (default {d.EPHE_RESTARTS} for ephe, "
+                        f"{d.GRAD_RESTARTS} for grad)")
     p.add_argument("--seed", type=flags.seed_type, default=0, help="PRNG seed, 0..4294967295 (default 0)")
     g = p.add_argument_group("gradient ascent (--method grad)")
-    g.add_argument("--optimizer", default="adam", help=f"optax optimiser: {', '.join(ga.OPTIMIZERS)} (default adam)")
-    g.add_argument("--lr", type=float, default=ga.DEFAULT_LEARNING_RATE,
-                   help=f"learning rate in the unbounded space (default {ga.DEFAULT_LEARNING_RATE:g})")
+    g.add_argument("--optimizer", default="adam", help=f"optax optimiser: {', '.join(d.OPTIMIZERS)} (default adam)")
+    g.add_argument("--lr", type=float, default=d.DEFAULT_LEARNING_RATE,
+                   help=f"learning rate in the unbounded space (default {d.DEFAULT_LEARNING_RATE:g})")
     g.add_argument("--clip", type=float, default=None, help="clip the raw gradient's global norm (default off)")
     g.add_argument("--checkpoint", choices=("adjoint", "chunks", "none"), default="adjoint",
                    help="how reverse mode runs: adjoint (batched discrete adjoint, stores the states; default), "
                         "chunks (√N checkpointing) or none (stores every step)")
     e = p.add_argument_group("EPHE (--method ephe)")
-    e.add_argument("--rollouts", type=flags.positive_int_type, default=ephe.DEFAULT_ROLLOUTS,
-                   help=f"rollouts per update M (default {ephe.DEFAULT_ROLLOUTS})")
+    e.add_argument("--rollouts", type=flags.positive_int_type, default=d.DEFAULT_ROLLOUTS,
+                   help=f"rollouts per update M (default {d.DEFAULT_ROLLOUTS})")
     e.add_argument("--elite", type=flags.positive_int_type, default=None, help="best rollouts used K, 1..M (default M/2)")
     p.add_argument("--out", default=None, metavar="BEST.json", type=flags.path_type,
                    help="write the best gait and the curve here")

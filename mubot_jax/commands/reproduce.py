@@ -9,7 +9,7 @@ from .flags import path_type
 
 
 def register(subparsers):
-    from ..study.reproduction import VARIANTS
+    from ..study.variants import EXPERIMENT_KEYS, VARIANTS
 
     p = subparsers.add_parser(
         "reproduce",
@@ -21,8 +21,6 @@ def register(subparsers):
         "(one model field changed at the default model's fitted cap) behind the claims it misses.",
     )
     p.add_argument("--out", default="results/reproduction", type=path_type, help="output folder (default results/reproduction)")
-    from ..study.experiments import EXPERIMENT_KEYS
-
     p.add_argument("--only", default=None,
                    help=f"comma list of variants and experiments to run (default all: {','.join(VARIANTS)},"
                    f"{','.join(EXPERIMENT_KEYS)}; an experiment runs the default variant too)")

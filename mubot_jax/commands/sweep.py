@@ -33,9 +33,16 @@ def register(subparsers):
         "Rerunning the same command continues an interrupted run; a folder made with other settings is refused. "
         "Work estimated at over a day on two cores is refused up front (docs/reliability.md).",
     )
-    from ..study.sweep import SweepSettings
+    from types import SimpleNamespace
 
-    d = SweepSettings()  # the defaults shown are the API's
+    from .. import defaults as _d
+
+    # the defaults shown are SweepSettings' own (mubot_jax.defaults; no JAX needed to show them)
+    d = SimpleNamespace(noa=_d.NOA_ORDER, stiffness=_d.STIFFNESS_ORDER, hm=_d.HM_ORDER, repeats=_d.SWEEP_REPEATS,
+                        updates=_d.DEFAULT_UPDATES, rollouts=_d.DEFAULT_ROLLOUTS, elite=_d.DEFAULT_ELITE,
+                        duration=_d.DURATION, window=_d.WINDOW, dt=_d.DT, seed=0, resistance=_d.COIL_RESISTANCE,
+                        pressure_planes=_d.DEFAULT_PRESSURE_PLANES, stiffness_scale=_d.DEFAULT_STIFFNESS_SCALE,
+                        ar=_d.PAPER_AR, cf=_d.PAPER_CF, cd=_d.PAPER_CD, fin_stiffness_ratio=_d.FIN_STIFFNESS_RATIO)
 
     def show(v):
         return ",".join(str(x) for x in v) if isinstance(v, tuple) else f"{v:g}" if isinstance(v, float) else str(v)
@@ -53,13 +60,11 @@ def register(subparsers):
     p.add_argument("--seed", type=seed_type, help=f"PRNG seed, 0..4294967295 (default {d.seed})")
     p.add_argument("--resistance", type=float,
                    help=f"coil resistance R, ohm (default {show(d.resistance)}, docs/calibration.md)")
-    from ..study.protocol import PRESSURE_PLANES, STIFFNESS_SCALES
-
-    p.add_argument("--pressure-planes", choices=PRESSURE_PLANES,
+    p.add_argument("--pressure-planes", choices=_d.PRESSURE_PLANES,
                    help="AMV planes that carry the boundary pressure of Eq. 5: trailing_edge (Lighthill's end term "
                    "on the caudal fin), no_nose (all but the head's anterior plane), every_plane (Eq. 5 on every "
                    f"plane, the model before this option; docs/model.md §3.2.1) (default {d.pressure_planes})")
-    p.add_argument("--stiffness-scale", choices=tuple(STIFFNESS_SCALES),
+    p.add_argument("--stiffness-scale", choices=_d.STIFFNESS_SCALE_NAMES,
                    help="reading of Eq. 13 that turns Table I's K̂b into the joint stiffness K̃b: ar4 (K̂b·AR⁴, as "
                    f"written), ar2 (K̂b·AR²), literal (K̃b = K̂b); docs/model.md §1.1 (default {d.stiffness_scale})")
     p.add_argument("--ar", type=float, help=f"segment aspect ratio AR = l/h (default {show(d.ar)})")

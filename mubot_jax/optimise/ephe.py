@@ -37,24 +37,17 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..defaults import (AMPLITUDE_MAX, DEFAULT_ELITE, DEFAULT_ROLLOUTS, FREQUENCY_MAX, FREQUENCY_MIN,  # noqa: F401
+                        SIGMA_FLOOR)
 from ..xla import jit
 
 # ---- settings (docs/ephe.md; the bounds are not in the paper: docs/parameters.md) ---------------
-DEFAULT_ROLLOUTS = 50  #: M, rollouts per update (paper Sec. III)
-DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
-#: e_max, V: voltage amplitude cap (not in the paper) — the model's one fitted number.  Fitted so
-#: that the paper's fastest case (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's
-#: EPHE protocol, with R = 10 Ω, f in [0.5, 2.5] Hz and the default model (boundary pressure at the
-#: trailing edge): ``mubot-jax reproduce`` (docs/reproduction.md; trials 2.144 V → 12.12 cm/s and
-#: 2.68 V → 13.97 cm/s, interpolated).  The model before (pressure on every plane) fitted 2.68 V
-#: (docs/calibration.md).
-AMPLITUDE_MAX = 2.49
-FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/calibration.md)
-FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
+# M, K, the voltage cap e_max (the model's one fitted number: its derivation is documented where it
+# is defined), the frequency band and σ's floor live in mubot_jax.defaults (importable without JAX,
+# for the CLI) and are re-exported here.
 INITIAL_SIGMA_LOGIT = 1.0  #: initial σ of amplitude / frequency logits
 INITIAL_SIGMA_PHASE = 0.25  #: initial σ of phases, cycles
 INITIAL_MEAN_LOGIT_RANGE = 1.0  #: initial logit means ~ U(−r, r) (e ∈ [1.34, 3.66] V at r = 1)
-SIGMA_FLOOR = 0.01  #: lower bound on σ (logit units / cycles) so the search never freezes
 SHIFT_EPS_REL = 1e-3  #: ε of the shifted weights, relative to the elite reward spread
 
 

@@ -14,6 +14,7 @@ import jax
 import numpy as np
 
 from ..physics.gait import Gait, vector_to_gait
+from ..defaults import SEED_MAX, check_seed  # noqa: F401 (re-exported: the optimisers' seed check)
 from ..xla import jit
 from . import ephe
 
@@ -63,14 +64,3 @@ def check_search(noa: int, config: ephe.EPHEConfig | None, restarts, **counts) -
     return config
 
 
-#: seeds that give distinct PRNG streams: ``jax.random.PRNGKey`` keeps 32 bits of its seed when
-#: 64-bit mode is off (the package's float32 fast path), so 2**32 would repeat seed 0 and -1 seed
-#: 2**32 - 1; a seed outside this range is refused rather than silently aliased
-SEED_MAX = 2**32 - 1
-
-
-def check_seed(seed) -> int:
-    """``seed`` as an int in 0..:data:`SEED_MAX`, or ``ValueError`` saying the range."""
-    if not (isinstance(seed, (int, np.integer)) and not isinstance(seed, (bool, np.bool_)) and 0 <= seed <= SEED_MAX):
-        raise ValueError(f"seed must be an integer in 0..{SEED_MAX} (JAX keeps 32 bits of a seed), got {seed!r}")
-    return int(seed)

@@ -17,6 +17,7 @@ import optax
 from ..physics.adjoint import BatchedAdjoint, ReverseMode
 from ..physics.gait import Gait
 from ..physics.gradients import as_float, batch_reward_and_grad
+from ..defaults import DEFAULT_LEARNING_RATE, DEFAULT_STEPS, GRAD_RESTARTS, OPTIMIZERS  # noqa: F401
 from ..physics.model import Model
 from ..physics.rollout import SimOptions
 from ..xla import jit
@@ -34,10 +35,9 @@ def batch_value_and_grad_z(model: Model, z, options: SimOptions, config: ephe.EP
     return v, z_pullback(z, gg, config)
 
 
-OPTIMIZERS = ("adam", "sgd", "lion", "adamw", "rmsprop", "adabelief")
-DEFAULT_STEPS = 100  #: gradient steps of :func:`optimize_gait`
-DEFAULT_RESTARTS = 4  #: restarts (vmapped together) of :func:`optimize_gait`
-DEFAULT_LEARNING_RATE = 0.05  #: in EPHE's unbounded space (logits, cycles); docs/gradients.md
+# OPTIMIZERS, DEFAULT_STEPS, DEFAULT_LEARNING_RATE and the restarts (GRAD_RESTARTS) are defined in
+# mubot_jax.defaults (importable without JAX, for the CLI)
+DEFAULT_RESTARTS = GRAD_RESTARTS  #: restarts (vmapped together) of :func:`optimize_gait`
 
 
 @functools.lru_cache(maxsize=32)

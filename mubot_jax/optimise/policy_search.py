@@ -17,12 +17,12 @@ import numpy as np
 from ..physics.gait import Gait, vector_to_gait
 from ..physics.model import Model
 from ..physics.rollout import SimOptions, batch_rewards
+from ..defaults import DEFAULT_UPDATES, EPHE_RESTARTS  # noqa: F401
 from . import ephe
 from .gait_space import check_search, numpy_gait, z_gaits
 
 
-DEFAULT_UPDATES = 40  #: EPHE updates per search (paper Sec. III)
-DEFAULT_RESTARTS = 1  #: independent searches of :func:`optimize_gait_ephe`
+DEFAULT_RESTARTS = EPHE_RESTARTS  #: independent searches of :func:`optimize_gait_ephe` (mubot_jax.defaults)
 
 
 def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig):

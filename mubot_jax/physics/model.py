@@ -30,31 +30,30 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..defaults import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, FIN_STIFFNESS_RATIO, PAPER_AR,  # noqa: F401
+                        PAPER_CD, PAPER_CF, PRESSURE_PLANES)
+
 # --- Paper constants (Sec. II-A, Table I, Sec. III) --------------------------------------------
 SEGMENT_DEPTH = 13.7e-3  # m, nominal body depth h (Sec. II-A)
 SEGMENT_WIDTH = 7.0e-3  # m, nominal body width (Sec. II-A)
 FIN_THICKNESS = 0.97e-3  # m, caudal-fin plate thickness (Sec. II-A)
 TORQUE_CONSTANT = 1.26e-3  # N·m/A  (k_T = 1.26 N·mm/A, Eq. 1)
 BACK_EMF_CONSTANT = 1.26e-3  # V·s  (k_EMF = 1.26 mV·s, Eq. 1)
-FIN_STIFFNESS_RATIO = 5.0  # Γ(N+1) of Eq. 12
 
 # --- Values the paper does not give: named, and argued in docs/parameters.md ------------------
 WATER_DENSITY = 1000.0  # kg/m³; the paper's "1.0 kg/m³" must be water's with neutral buoyancy
 FIN_LENGTH = 30.0e-3  # m; from 13.3 cm/s <-> 0.60 BL/s at NoA=6 (BL ≈ 22.2 cm, 7 × 27.4 mm + fin)
-COIL_RESISTANCE = 10.0  # Ω; calibration parameter (docs/parameters.md)
 
 # --- The study's fixed design and resistive coefficients (Sec. III); the Model's defaults -----
-PAPER_AR = 2.0  # segment aspect ratio AR = l/h
-PAPER_CF = 0.06  # friction coefficient C_f (Eq. 7)
-PAPER_CD = 2.25  # drag coefficient C_d (Eq. 7)
+# (PAPER_AR, PAPER_CF, PAPER_CD, COIL_RESISTANCE and FIN_STIFFNESS_RATIO are defined in
+# mubot_jax.defaults, importable without JAX for the CLI, and re-exported here)
 
 # --- Where the boundary pressure of Eq. 5 acts (docs/model.md §3.2.1) --------------------------
 #: ``Model.pressure_planes``: which AMV planes carry Eq. 5's C_p term.  ``"every_plane"``: both planes
 #: of every link, as Eq. 5 is written (the head's anterior, nose, plane included); ``"no_nose"``: every
 #: plane but the head's anterior one; ``"trailing_edge"``: only the chain's last plane, the caudal
 #: fin's trailing edge — Lighthill's end term, what slender-body theory gives for the chain.
-PRESSURE_PLANES = ("trailing_edge", "no_nose", "every_plane")
-DEFAULT_PRESSURE_PLANES = "trailing_edge"
+# (PRESSURE_PLANES and DEFAULT_PRESSURE_PLANES: mubot_jax.defaults)
 
 def _static(**kw: Any) -> Any:
     return dataclasses.field(metadata={"static": True}, **kw)

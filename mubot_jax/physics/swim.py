@@ -18,6 +18,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import defaults
 from . import dynamics
 from .integrate import get_step
 from .model import LinkConstants, Model
@@ -39,11 +40,11 @@ class SimOptions:
       save_every: steps between stored samples in :func:`simulate`.
     """
 
-    dt: float = 4.0e-3
-    duration: float = 6.0
-    window: float = 2.0
+    dt: float = defaults.DT
+    duration: float = defaults.DURATION
+    window: float = defaults.WINDOW
     method: str = "rk4"
-    save_every: int = 10
+    save_every: int = defaults.SAVE_EVERY
 
     def __post_init__(self):
         for name in ("dt", "duration", "window"):

@@ -36,16 +36,13 @@ from ..physics.diagnostics import diagnose
 from ..physics.gait import gait_from_dict
 from ..physics.rollout import SimOptions, simulate
 from .calibration import fit_cap_bracketing
-from .protocol import PAPER, PAPER_CD, case_label, case_name
+from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
 from .sweep import SweepSettings, run_sweep, settings_case_model
+from .variants import EXPERIMENT_KEYS, SWEEP_EXPERIMENTS  # noqa: F401 (re-exported: the experiments run here)
 
 #: key (its folder) -> (label, SweepSettings changes, the claims it is about)
-SWEEP_EXPERIMENTS = {
-    "fin_spring_1": ("fin spring Γ(N+1) = 1 instead of 5 (Eq. 12)", {"fin_stiffness_ratio": 1.0}, ("C8", "C6")),
-    "drag_quarter": (f"C_d = {PAPER_CD / 4:g} instead of {PAPER_CD:g} (Eq. 7)", {"cd": PAPER_CD / 4},
-                     ("C6", "C5", "C4")),
-}
+# SWEEP_EXPERIMENTS, EXPERIMENT_KEYS: mubot_jax.study.variants (data, importable without JAX)
 #: the windows of the added-mass experiment, s, each starting after the transient of the paper's swim
 AM_WINDOWS_S = (2.0, 4.0, 8.0, 16.0)
 AM_TRANSIENT_S = 4.0  # the paper's reward window starts 4 s into the swim
@@ -139,7 +136,6 @@ def run_experiments(default_settings: SweepSettings, default_folder, out, *, pro
     return res
 
 
-EXPERIMENT_KEYS = (*SWEEP_EXPERIMENTS, "slowest_cap", "added_mass_window")
 
 
 def _f(x, nd=3):

@@ -25,6 +25,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
+from ..defaults import DEFAULT_STIFFNESS_SCALE, HM_ORDER, NOA_ORDER, STIFFNESS_ORDER, STIFFNESS_SCALE_NAMES
 from ..physics.model import (
     COIL_RESISTANCE,
     DEFAULT_PRESSURE_PLANES,
@@ -45,7 +46,7 @@ STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L
 #: 0.75, 0.5 N·mm/rad at AR = 2), ``"ar2"`` K̃b = K̂b·AR², ``"literal"`` Table I's value used as the
 #: joint stiffness (K̃b = K̂b).
 STIFFNESS_SCALES: Mapping[str, int] = {"ar4": 4, "ar2": 2, "literal": 0}
-DEFAULT_STIFFNESS_SCALE = "ar4"
+assert tuple(STIFFNESS_SCALES) == STIFFNESS_SCALE_NAMES and DEFAULT_STIFFNESS_SCALE in STIFFNESS_SCALES
 #: Table I hydrodynamic models: (C_a, C_p).
 HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
     "HM-1": (0.0, 0.0),
@@ -54,9 +55,8 @@ HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
     "HM-4": (1.0, 1.0),
 }
 #: The study's orders (do not reorder: the sweep's PRNG keys depend on them).
-STIFFNESS_ORDER = tuple(STIFFNESS_PRESETS_NMM)  # ("H", "M", "L")
-HM_ORDER = tuple(HYDRO_PRESETS)  # ("HM-1", …, "HM-4")
-NOA_ORDER = (2, 4, 6)
+# (NOA_ORDER, STIFFNESS_ORDER, HM_ORDER: mubot_jax.defaults; they are the presets' orders)
+assert STIFFNESS_ORDER == tuple(STIFFNESS_PRESETS_NMM) and HM_ORDER == tuple(HYDRO_PRESETS)
 
 #: What the paper reports (Sec. III–IV) and we compare against.
 PAPER = {

@@ -26,22 +26,17 @@ import sys
 from pathlib import Path
 
 from .calibration import case_speed_cm_s, fit_cap_bracketing
-from .experiments import EXPERIMENT_KEYS, run_experiments
+from .experiments import run_experiments
 from .experiments import markdown as experiments_markdown
 from .io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
 from .protocol import PAPER, case_label, case_name
 from .report import load_cases, write_report
 from .scorecard import CLAIMS
 from .sweep import SweepSettings, run_sweep
+from .variants import EXPERIMENT_KEYS, VARIANTS
 
 #: One change at a time from the package's defaults: key (its folder) -> (label, SweepSettings fields).
-VARIANTS = {
-    "default": ("default model", {}),
-    "every_plane": ("pressure on every AMV plane (the model before)", {"pressure_planes": "every_plane"}),
-    "no_nose": ("pressure on every plane but the nose", {"pressure_planes": "no_nose"}),
-    "ar2": ("stiffness K̃b = K̂b·AR² (Eq. 13 read with AR²)", {"stiffness_scale": "ar2"}),
-    "literal": ("stiffness K̃b = K̂b (Table I's value as the joint stiffness)", {"stiffness_scale": "literal"}),
-}
+# VARIANTS: mubot_jax.study.variants (the study's design as data, importable without JAX)
 #: the first cap of every variant's bracketing search, V (the cap fitted for the model before the
 #: options existed; fixed here so that the trials do not move when the package's default cap does)
 FIT_START_V = 2.68

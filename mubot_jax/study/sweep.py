@@ -30,6 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
 from ..optimise import ephe
 from ..xla import watch_compiles
 from ..optimise.gait_space import check_seed
@@ -66,13 +67,13 @@ class SweepSettings:
     noa: tuple = NOA_ORDER
     stiffness: tuple = STIFFNESS_ORDER
     hm: tuple = HM_ORDER
-    repeats: int = 3
-    updates: int = 40
+    repeats: int = SWEEP_REPEATS
+    updates: int = DEFAULT_UPDATES
     rollouts: int = ephe.DEFAULT_ROLLOUTS
     elite: int = ephe.DEFAULT_ELITE
-    duration: float = 6.0
-    window: float = 2.0
-    dt: float = 4.0e-3
+    duration: float = DURATION
+    window: float = WINDOW
+    dt: float = DT
     seed: int = 0
     ar: float = PAPER_AR
     cf: float = PAPER_CF

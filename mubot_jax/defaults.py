@@ -1,0 +1,69 @@
+"""The package's user-facing defaults as plain numbers and names, importable without JAX.
+
+Why a module of its own: the command line parses and checks its arguments — and prints ``--help``
+with every default — before JAX is imported (a mistyped flag is answered in a fraction of a second,
+not after the seconds JAX takes to load).  So the defaults a command shows cannot live only in
+modules that import JAX.  Each value is defined here once and the module that owns it imports it
+from here (``physics.model``, ``physics.swim``, ``optimise.ephe``, ``optimise.gait_space``,
+``optimise.gradient_ascent``, ``optimise.policy_search``, ``study.protocol``, ``study.sweep``), where
+the rest of the package and the documentation keep naming it.
+
+The bottom layer of the package: it imports nothing of it (and nothing but the standard library).
+"""
+
+# ---- the model (physics.model; docs/parameters.md) -------------------------------------------
+COIL_RESISTANCE = 10.0  # Ω; calibration parameter (docs/parameters.md)
+PAPER_AR = 2.0  # segment aspect ratio AR = l/h (Sec. III)
+PAPER_CF = 0.06  # friction coefficient C_f (Eq. 7)
+PAPER_CD = 2.25  # drag coefficient C_d (Eq. 7)
+FIN_STIFFNESS_RATIO = 5.0  # Γ(N+1) of Eq. 12
+#: where Eq. 5's boundary pressure acts (docs/model.md §3.2.1; physics.model explains each)
+PRESSURE_PLANES = ("trailing_edge", "no_nose", "every_plane")
+DEFAULT_PRESSURE_PLANES = "trailing_edge"
+
+# ---- integration (physics.swim.SimOptions; docs/convergence.md) ----------------------------------
+DT = 4.0e-3  # s, fixed time step
+DURATION = 6.0  # s, swim length (the paper's)
+WINDOW = 2.0  # s, reward window at the end of the swim (the paper's)
+SAVE_EVERY = 10  # steps between stored samples of a trajectory
+
+# ---- gait optimisation (optimise.*; docs/ephe.md, docs/gradients.md) ----------------------------
+DEFAULT_ROLLOUTS = 50  #: M, rollouts per EPHE update (paper Sec. III)
+DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
+#: e_max, V: voltage amplitude cap (not in the paper) — the model's one fitted number.  Fitted so
+#: that the paper's fastest case (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's
+#: EPHE protocol, with R = 10 Ω, f in [0.5, 2.5] Hz and the default model (boundary pressure at the
+#: trailing edge): ``mubot-jax reproduce`` (docs/reproduction.md; trials 2.144 V → 12.12 cm/s and
+#: 2.68 V → 13.97 cm/s, interpolated).  The model before (pressure on every plane) fitted 2.68 V
+#: (docs/calibration.md).
+AMPLITUDE_MAX = 2.49
+FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/calibration.md)
+FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
+SIGMA_FLOOR = 0.01  #: lower bound on EPHE's σ (logit units / cycles) so the search never freezes
+DEFAULT_UPDATES = 40  #: EPHE updates per search (paper Sec. III)
+EPHE_RESTARTS = 1  #: independent searches of optimise.policy_search.optimize_gait_ephe
+OPTIMIZERS = ("adam", "sgd", "lion", "adamw", "rmsprop", "adabelief")  #: optax optimisers of gradient ascent
+DEFAULT_STEPS = 100  #: gradient steps of optimise.gradient_ascent.optimize_gait
+GRAD_RESTARTS = 4  #: restarts (vmapped together) of optimise.gradient_ascent.optimize_gait
+DEFAULT_LEARNING_RATE = 0.05  #: in EPHE's unbounded space (logits, cycles); docs/gradients.md
+#: seeds that give distinct PRNG streams: jax.random.PRNGKey keeps 32 bits of its seed when 64-bit
+#: mode is off (the float32 fast path), so 2**32 would repeat seed 0 and -1 seed 2**32 - 1
+SEED_MAX = 2**32 - 1
+
+
+def check_seed(seed) -> int:
+    """``seed`` as an int in 0..:data:`SEED_MAX`, or ``ValueError`` saying the range (a seed outside
+    it is refused rather than silently aliased to another one)."""
+    if isinstance(seed, bool) or not hasattr(seed, "__index__") or not 0 <= int(seed) <= SEED_MAX:
+        raise ValueError(f"seed must be an integer in 0..{SEED_MAX} (JAX keeps 32 bits of a seed), got {seed!r}")
+    return int(seed)
+
+# ---- the study (study.protocol, study.sweep) ----------------------------------------------------
+#: readings of Eq. 13 that turn Table I's K̂b into K̃b (study.protocol.STIFFNESS_SCALES)
+STIFFNESS_SCALE_NAMES = ("ar4", "ar2", "literal")
+DEFAULT_STIFFNESS_SCALE = "ar4"
+#: the study's orders (do not reorder: the sweep's PRNG keys depend on them)
+NOA_ORDER = (2, 4, 6)
+STIFFNESS_ORDER = ("H", "M", "L")
+HM_ORDER = ("HM-1", "HM-2", "HM-3", "HM-4")
+SWEEP_REPEATS = 3  #: independent searches per case (paper Sec. III)
