@@ -372,3 +372,10 @@ def test_the_cli_defaults_are_the_apis():
         ephe.DEFAULT_ROLLOUTS, ga.DEFAULT_LEARNING_RATE, mj.SimOptions().dt, mj.SimOptions().duration,
         mj.SimOptions().window, float(mj.make_model(noa=2).resistance))
     assert args.out is None and ps.DEFAULT_UPDATES == d.updates
+
+
+def test_version_flag(capsys):
+    import mubot_jax
+
+    assert run_cli(["--version"]) == 0
+    assert capsys.readouterr().out.strip() == f"mubot-jax {mubot_jax.__version__}"

@@ -104,7 +104,7 @@ def test_gait_gradient_matches_finite_differences(model, gaits, grads, b):
 def test_model_gradient_matches_finite_differences(model, gaits, grads):
     _, gm, _ = grads
     g0 = _gait(gaits, 0)
-    for name in ("ca", "cp", "stiffness", "resistance"):
+    for name in ("ca", "cp", "joint_stiffness", "resistance"):
         x0 = float(getattr(model, name))
         h = 1e-5 * max(abs(x0), 1e-3)
         fd = _central(lambda x: _fwd(dataclasses.replace(model, **{name: x}), g0), x0, h)
@@ -124,7 +124,7 @@ def test_batch_sensitivities_match_finite_differences(model, gaits, grads):
     perturb = {
         "dU_dCa": (float(model.ca), lambda x: dataclasses.replace(model, ca=x)),
         "dU_dCp": (float(model.cp), lambda x: dataclasses.replace(model, cp=x)),
-        "dU_dKb_hat": (k_hat, lambda x: dataclasses.replace(model, stiffness=x * ar**4 / 1e3)),
+        "dU_dKb_hat": (k_hat, lambda x: dataclasses.replace(model, joint_stiffness=x * ar**4 / 1e3)),
         "dU_dR": (float(model.resistance), lambda x: dataclasses.replace(model, resistance=x)),
     }
     for b in range(2):
@@ -136,8 +136,8 @@ def test_batch_sensitivities_match_finite_differences(model, gaits, grads):
             assert np.isfinite(ad) and abs(fd) > 1e-9 * u / abs(x0), (key, b, fd)
             assert abs(fd - ad) <= 1e-4 * abs(fd) + 1e-6 * u / abs(x0), (key, b, fd, ad)
     # unit bookkeeping: per N·mm/rad of K̂b = per N·m/rad of K̃b × AR⁴/10³
-    np.testing.assert_allclose(sens["dU_dKb_hat"], sens["dU_dstiffness_nm"] * ar**4 / 1e3, rtol=1e-14)
-    np.testing.assert_allclose(sens["dU_dstiffness_nm"], np.asarray(grads[1].stiffness), rtol=1e-14)
+    np.testing.assert_allclose(sens["dU_dKb_hat"], sens["dU_djoint_stiffness"] * ar**4 / 1e3, rtol=1e-14)
+    np.testing.assert_allclose(sens["dU_djoint_stiffness"], np.asarray(grads[1].joint_stiffness), rtol=1e-14)
 
 
 def test_reverse_mode_strategies_agree():

@@ -18,14 +18,14 @@ def test_table_one_presets_and_eq13():
     for key, k_hat in (("H", 1.0 / 16), ("M", 0.75 / 16), ("L", 0.5 / 16)):
         m = mj.make_model(4, key, "HM-3")
         # Eq. 13 with AR = 2: K̃b = K̂b·16 N·mm/rad
-        assert math.isclose(m.stiffness, k_hat * 16 * 1e-3, rel_tol=1e-12)
+        assert math.isclose(m.joint_stiffness, k_hat * 16 * 1e-3, rel_tol=1e-12)
         assert math.isclose(m.normalized_stiffness_nmm, k_hat, rel_tol=1e-12)
         # Eq. 12: the fin joint is 5x stiffer, NoA+1 joints
         k = joint_stiffnesses(m)
         assert len(k) == 5 and k[-1] == pytest.approx(5 * k[0]) and len(set(k[:-1])) == 1
     m = mj.make_model(2, 0.05, "HM-2", ar=3.0)
     assert m.aspect_ratio == pytest.approx(3.0)
-    assert m.stiffness == pytest.approx(0.05 * 3.0**4 * 1e-3)
+    assert m.joint_stiffness == pytest.approx(0.05 * 3.0**4 * 1e-3)
     assert (mj.make_model(2, "H", "HM-1").ca, mj.make_model(2, "H", "hm-4").cp) == (0.0, 1.0)
     assert (mj.make_model(2, "H", None, ca=0.3, cp=0.7).ca, mj.make_model(2, "H", "4", cp=0.2).cp) == (0.3, 0.2)
 
@@ -41,11 +41,11 @@ def test_stiffness_scale_readings_of_eq13():
     for scale, factor in (("ar4", 16.0), ("ar2", 4.0), ("literal", 1.0), ("AR2", 4.0)):
         for key, k_hat in (("H", 1.0 / 16), ("L", 0.5 / 16)):
             m = mj.make_model(2, key, "HM-4", stiffness_scale=scale)
-            assert math.isclose(m.stiffness, k_hat * factor * 1e-3, rel_tol=1e-12)
+            assert math.isclose(m.joint_stiffness, k_hat * factor * 1e-3, rel_tol=1e-12)
             assert math.isclose(normalized_stiffness_nmm(m, scale), k_hat, rel_tol=1e-12)
     m = mj.make_model(2, 0.05, "HM-2", ar=3.0, stiffness_scale="ar2")
-    assert m.stiffness == pytest.approx(0.05 * 3.0**2 * 1e-3)
-    assert mj.make_model(2, "H").stiffness == mj.make_model(2, "H", stiffness_scale="ar4").stiffness  # default
+    assert m.joint_stiffness == pytest.approx(0.05 * 3.0**2 * 1e-3)
+    assert mj.make_model(2, "H").joint_stiffness == mj.make_model(2, "H", stiffness_scale="ar4").joint_stiffness  # default
     assert static_joint_amplitude_rad(mj.make_model(2, "H"), 2.68) == pytest.approx(0.3377, abs=1e-4)
     assert static_joint_amplitude_rad(mj.make_model(2, "L", stiffness_scale="literal"), 2.68) == pytest.approx(
         0.3377 * 32, rel=1e-4)
@@ -161,3 +161,32 @@ def test_float32_fast_path_without_x64():
                          env={**__import__('os').environ, "JAX_ENABLE_X64": "0"})
     assert out.returncode == 0, out.stderr
     assert out.stdout.strip().splitlines()[-1] == "float32"
+
+
+def test_one_name_per_stiffness_quantity():
+    """``make_model(stiffness=…)`` takes Table I's normalised stiffness K̂b (a preset or N·mm/rad);
+    the model holds the joint stiffness K̃b (N·m/rad) as ``joint_stiffness`` — no field called
+    ``stiffness`` means the other one — and its gradient has the same name."""
+    import dataclasses
+
+    m = mj.make_model(noa=2, stiffness=0.05)
+    names = {f.name for f in dataclasses.fields(mj.Model)}
+    assert "stiffness" not in names and "joint_stiffness" in names
+    assert float(m.normalized_stiffness_nmm) == pytest.approx(0.05)
+    assert float(m.joint_stiffness) == pytest.approx(0.05 * 2.0**4 * 1e-3)  # Eq. 13, AR = 2, N·m/rad
+    assert "N·mm/rad" in mj.make_model.__doc__ and "N·m/rad" in mj.Model.__doc__
+
+
+def test_the_python_floor_agrees_with_jax():
+    """pyproject's requires-python is no lower than what the pinned jax itself requires (jax >= 0.7
+    needs Python 3.11), and this interpreter meets it."""
+    import re
+    import sys
+    from importlib import metadata
+    from pathlib import Path
+
+    text = (Path(__file__).resolve().parents[1] / "pyproject.toml").read_text()
+    ours = tuple(int(x) for x in re.search(r'requires-python\s*=\s*">=(\d+)\.(\d+)"', text).groups())
+    jax_floor = tuple(int(x) for x in re.search(r">=\s*(\d+)\.(\d+)", metadata.metadata("jax")["Requires-Python"]).groups())
+    assert ours >= jax_floor, (ours, jax_floor)
+    assert sys.version_info[:2] >= ours

@@ -138,8 +138,8 @@ def test_model_options_are_settings(quick_dir, capsys):
     assert (SweepSettings().pressure_planes, SweepSettings().stiffness_scale) == (d.pressure_planes, d.stiffness_scale)
     s = settings_from_args(build_parser().parse_args(base + ["--pressure-planes", "no_nose", "--stiffness-scale", "ar2"]))
     m = settings_case_model(s, 2, "L", "HM-4")
-    assert m.pressure_planes == "no_nose" and m.stiffness == pytest.approx(0.5 / 16 * 2.0**2 * 1e-3)
-    assert settings_case_model(dataclasses.replace(s, stiffness_scale="literal"), 2, "L", "HM-4").stiffness == \
+    assert m.pressure_planes == "no_nose" and m.joint_stiffness == pytest.approx(0.5 / 16 * 2.0**2 * 1e-3)
+    assert settings_case_model(dataclasses.replace(s, stiffness_scale="literal"), 2, "L", "HM-4").joint_stiffness == \
         pytest.approx(0.5 / 16 * 1e-3)
     # the resistive coefficients, AR and the fin spring ratio Γ(N+1) of Eq. 12 are sweep flags too
     s = settings_from_args(build_parser().parse_args(base + ["--cd", "0.5", "--cf", "0.03", "--ar", "3",

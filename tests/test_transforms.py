@@ -126,7 +126,7 @@ def test_batch_rewards_under_jit_vmap_grad():
     _close(gg.frequency, weights * ref_gg.frequency)
     # a model leaf shared by the batch gets the weighted sum over the lanes
     _close(gm.ca, jnp.dot(weights, ref_gm.ca))
-    _close(gm.stiffness, jnp.dot(weights, ref_gm.stiffness))
+    _close(gm.joint_stiffness, jnp.dot(weights, ref_gm.joint_stiffness))
 
 
 # ---- simulate ---------------------------------------------------------------------------------

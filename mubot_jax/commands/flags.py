@@ -376,7 +376,7 @@ def save_npz(path, model, gait, options, labels, traj, points, speed_m_s) -> Non
         noa=np.int64(model.noa),
         stiffness=np.float64(model.normalized_stiffness_nmm),
         stiffness_label=np.str_(labels.get("stiffness", "")),
-        stiffness_nm=np.float64(model.stiffness),
+        stiffness_nm=np.float64(model.joint_stiffness),
         hm=np.str_(labels.get("hm", "")),
         ca=np.float64(model.ca), cp=np.float64(model.cp), ar=np.float64(model.aspect_ratio),
         cf=np.float64(model.cf), cd=np.float64(model.cd), resistance=np.float64(model.resistance),

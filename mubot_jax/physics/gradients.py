@@ -42,7 +42,7 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
 
     Returns:
       ``(rewards, grad_model, grad_gait)``: every leaf of ``grad_model`` (a :class:`Model` of
-      ∂U/∂field, e.g. ``.stiffness`` per N·m/rad of K̃_b) and ``grad_gait`` (a :class:`Gait`:
+      ∂U/∂field, e.g. ``.joint_stiffness`` per N·m/rad of K̃_b) and ``grad_gait`` (a :class:`Gait`:
       ``.amplitude`` per V, ``.phase`` per cycle — entry 0 is 0, Ψ_1 is ignored — ``.frequency``
       per Hz) has a leading axis B.  NaN marks a rollout that diverged.
     """
@@ -69,14 +69,14 @@ def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions()
 
 
 def _sensitivity_dict(value, grad_model: Model, aspect_ratio) -> dict:
-    dk = np.asarray(grad_model.stiffness, dtype=float)
+    dk = np.asarray(grad_model.joint_stiffness, dtype=float)
     return {
         "reward": np.asarray(value, dtype=float),
         "dU_dCa": np.asarray(grad_model.ca, dtype=float),
         "dU_dCp": np.asarray(grad_model.cp, dtype=float),
         # K̃_b = K̂_b·AR⁴/10³ (Eq. 13, K̂_b in N·mm/rad), so ∂U/∂K̂_b = ∂U/∂K̃_b · AR⁴/10³
         "dU_dKb_hat": dk * np.asarray(aspect_ratio, dtype=float) ** 4 / 1e3,
-        "dU_dstiffness_nm": dk,
+        "dU_djoint_stiffness": dk,
         "dU_dR": np.asarray(grad_model.resistance, dtype=float),
     }
 
@@ -85,7 +85,7 @@ def sensitivities(model: Model, gait: Gait, options: SimOptions = SimOptions(), 
     """∂U/∂C_a, ∂U/∂C_p, ∂U/∂K̂_b, ∂U/∂R at (model, gait) (U in m/s), plus the reward (floats).
 
     ``dU_dKb_hat`` is per N·mm/rad of the *normalised* stiffness K̂_b (Table I) and
-    ``dU_dstiffness_nm`` per N·m/rad of K̃_b (``model.stiffness``).  ``kw`` go to
+    ``dU_djoint_stiffness`` per N·m/rad of K̃_b (``model.joint_stiffness``).  ``kw`` go to
     :func:`reward_and_grad` (``reverse``)."""
     value, gm, _ = reward_and_grad(model, gait, options, **kw)
     return {k: float(v) for k, v in _sensitivity_dict(value, gm, model.aspect_ratio).items()}
@@ -95,7 +95,7 @@ def batch_sensitivities(model: Model, gaits: Gait, options: SimOptions = SimOpti
     """:func:`sensitivities` for a batch (arguments as :func:`batch_reward_and_grad`), in one call.
 
     Returns a dict of numpy arrays of shape (B,): ``reward`` (m/s), ``dU_dCa``, ``dU_dCp`` (m/s per
-    unit coefficient), ``dU_dKb_hat`` (m/s per N·mm/rad of K̂_b), ``dU_dstiffness_nm`` (m/s per
+    unit coefficient), ``dU_dKb_hat`` (m/s per N·mm/rad of K̂_b), ``dU_djoint_stiffness`` (m/s per
     N·m/rad of K̃_b), ``dU_dR`` (m/s per Ω).  NaN marks a rollout that diverged."""
     value, gm, _ = batch_reward_and_grad(model, gaits, options, **kw)
     return _sensitivity_dict(value, gm, model.aspect_ratio)

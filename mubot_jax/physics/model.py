@@ -17,7 +17,7 @@ Link numbering (see ``docs/model.md``)::
 
 A :class:`Model` is an immutable pytree: ``noa``, ``n_quad`` and ``pressure_planes`` are static
 (they set array shapes, the unrolled link loop and which terms it holds); every other field is a differentiable leaf, so ``jax.grad`` w.r.t.
-``ca``, ``cp``, ``stiffness`` or ``resistance`` works and models can be vmapped over a grid.
+``ca``, ``cp``, ``joint_stiffness`` or ``resistance`` works and models can be vmapped over a grid.
 """
 
 from __future__ import annotations
@@ -82,7 +82,9 @@ class Model:
       cp: pressure-force correction C_p (Eq. 5).
       cf: friction coefficient C_f (Eq. 7).
       cd: drag coefficient C_d (Eq. 7).
-      stiffness: K̃_b, N·m/rad, body-joint spring stiffness (Eq. 11).
+      joint_stiffness: K̃_b, N·m/rad, body-joint spring stiffness (Eq. 11).  (Table I's *normalised*
+        stiffness K̂_b, N·mm/rad, is what ``make_model(stiffness=…)`` takes; see
+        :attr:`normalized_stiffness_nmm`.)
       fin_stiffness_ratio: Γ(N+1) of Eq. 12 (fin joint stiffness = ratio × K̃_b).
       torque_constant: k_T, N·m/A (Eq. 1).
       back_emf_constant: k_EMF, V·s (Eq. 1); 0 switches back-EMF off.
@@ -104,7 +106,7 @@ class Model:
     cp: Any = 1.0
     cf: Any = PAPER_CF
     cd: Any = PAPER_CD
-    stiffness: Any = 1.0e-3
+    joint_stiffness: Any = 1.0e-3
     fin_stiffness_ratio: Any = FIN_STIFFNESS_RATIO
     torque_constant: Any = TORQUE_CONSTANT
     back_emf_constant: Any = BACK_EMF_CONSTANT
@@ -130,7 +132,7 @@ class Model:
     def normalized_stiffness_nmm(self) -> Any:
         """K̂_b = K̃_b / AR⁴ in N·mm/rad (Eq. 13 as written, Table I units).  The study's other
         readings of Eq. 13: :func:`mubot_jax.study.protocol.normalized_stiffness_nmm`."""
-        return self.stiffness * 1e3 / self.aspect_ratio**4
+        return self.joint_stiffness * 1e3 / self.aspect_ratio**4
 
     @property
     def body_length(self) -> Any:
@@ -154,7 +156,7 @@ _POSITIVE = (  # depth before length: make_model derives the length from the dep
     "resistance",
     "torque_constant",
 )
-_NONNEGATIVE = ("ca", "cp", "cf", "cd", "stiffness", "fin_stiffness_ratio", "back_emf_constant")
+_NONNEGATIVE = ("ca", "cp", "cf", "cd", "joint_stiffness", "fin_stiffness_ratio", "back_emf_constant")
 
 
 def validate(model: Model) -> Model:
@@ -303,7 +305,7 @@ def ellipse_perimeter(a, b):
 
 def joint_stiffnesses(model: Model) -> tuple:
     """K_b^j for j = 1..NoA+1 (Eq. 11–12): K̃_b on body joints, Γ·K̃_b on the fin joint."""
-    return (model.stiffness,) * model.noa + (model.fin_stiffness_ratio * model.stiffness,)
+    return (model.joint_stiffness,) * model.noa + (model.fin_stiffness_ratio * model.joint_stiffness,)
 
 
 def stack_models(models) -> Model:

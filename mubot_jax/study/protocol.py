@@ -158,7 +158,7 @@ def normalized_stiffness_nmm(model: Model, stiffness_scale: str = DEFAULT_STIFFN
     """Table I's K̂_b (N·mm/rad) of ``model`` under a reading of Eq. 13: K̃_b / AR^p (inverse of
     :func:`stiffness_from_normalized`; ``"ar4"`` is ``model.normalized_stiffness_nmm``)."""
     p = STIFFNESS_SCALES[parse_stiffness_scale(stiffness_scale)]
-    return model.normalized_stiffness_nmm if p == 4 else model.stiffness * 1e3 / model.aspect_ratio**p
+    return model.normalized_stiffness_nmm if p == 4 else model.joint_stiffness * 1e3 / model.aspect_ratio**p
 
 
 def static_joint_amplitude_rad(model: Model, amplitude_max: float) -> float:
@@ -166,7 +166,7 @@ def static_joint_amplitude_rad(model: Model, amplitude_max: float) -> float:
     actuator torque the voltage cap allows (Eq. 1 at zero joint rate, Eq. 11) — the regime
     parameter of the stiffness study (docs/model.md §1.1).  Well below 1 rad the joints are
     torque-limited (a softer spring buys amplitude); far above it the spring barely matters."""
-    return float(model.torque_constant * amplitude_max / (model.resistance * model.stiffness))
+    return float(model.torque_constant * amplitude_max / (model.resistance * model.joint_stiffness))
 
 
 def case_name(noa: int, stiffness: str, hm: str) -> str:
@@ -199,7 +199,7 @@ def make_model(
     Args:
       noa: number of actuators NoA (any integer ≥ 1).
       stiffness: a Table I preset ``"H"``, ``"M"``, ``"L"`` or the normalised stiffness K̂_b in
-        N·mm/rad (Eq. 13); stored on the model as K̃_b in N·m/rad (``model.stiffness``), by the
+        N·mm/rad (Eq. 13); stored on the model as K̃_b in N·m/rad (``model.joint_stiffness``), by the
         reading of Eq. 13 that ``stiffness_scale`` names.
       hm: ``"HM-1"`` … ``"HM-4"`` or 1…4 (Table I), or ``None`` to give ``ca`` and ``cp`` explicitly.
       ca, cp: override the preset's C_a / C_p.
@@ -245,7 +245,7 @@ def make_model(
         cp=float(cp),
         cf=float(cf),
         cd=float(cd),
-        stiffness=stiffness_from_normalized(k_hat, ar, stiffness_scale),
+        joint_stiffness=stiffness_from_normalized(k_hat, ar, stiffness_scale),
         pressure_planes=pressure_planes,
     )
     unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}

@@ -434,7 +434,7 @@ def _finalize_group(settings, out, noa):
                      "k_hat_nmm": float(normalized_stiffness_nmm(model, settings.stiffness_scale)),
                      "ar": settings.ar, "cf": settings.cf,
                      "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl,
-                     "stiffness_scale": settings.stiffness_scale, "stiffness_nm_per_rad": float(model.stiffness),
+                     "stiffness_scale": settings.stiffness_scale, "stiffness_nm_per_rad": float(model.joint_stiffness),
                      "static_joint_amplitude_rad": static_joint,
                      "pressure_planes": settings.pressure_planes,
                      "fin_stiffness_ratio": settings.fin_stiffness_ratio},
