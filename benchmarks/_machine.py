@@ -48,3 +48,33 @@ def random_gaits(rng, batch: int, noa: int, dtype="float32"):
 
     a, p, f = random_gait_arrays(rng, batch, noa)
     return mj.Gait(amplitude=jnp.asarray(a, dtype), phase=jnp.asarray(p, dtype), frequency=jnp.asarray(f, dtype))
+
+
+def add_swim_args(parser, *, repeats: int = 5) -> None:
+    """The flags of the one-case gradient benchmarks (grad_cost.py, transform_compile.py): the case,
+    the swim, the timed repeats and the precision."""
+    parser.add_argument("--noa", type=int, default=4)
+    parser.add_argument("--hm", default="HM-3")
+    parser.add_argument("--stiffness", default="H")
+    parser.add_argument("--duration", type=float, default=6.0)
+    parser.add_argument("--window", type=float, default=2.0)
+    parser.add_argument("--dt", type=float, default=4e-3)
+    parser.add_argument("--repeats", type=int, default=repeats)
+    parser.add_argument("--x64", action="store_true", help="float64 (default float32, the library's default)")
+
+
+def swim_case(args):
+    """From :func:`add_swim_args`' flags: set the precision, print the banner, and return
+    ``(options, model, gait)`` — the case's model and a travelling-wave gait (3 V, 2 Hz), as floats."""
+    import jax
+
+    if args.x64:
+        jax.config.update("jax_enable_x64", True)
+    print(banner())
+    import mubot_jax as mj
+    from mubot_jax.physics import gradients
+
+    opts = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
+    model = gradients.as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
+    gait = gradients.as_float(mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0))
+    return opts, model, gait

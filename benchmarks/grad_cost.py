@@ -43,7 +43,7 @@ import numpy as np  # noqa: E402
 import mubot_jax as mj  # noqa: E402
 from mubot_jax.physics import adjoint, gradients, rollout  # noqa: E402
 from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse  # noqa: E402
-from _machine import banner  # noqa: E402
+from _machine import add_swim_args, swim_case  # noqa: E402
 
 
 def _rss_mib():
@@ -60,26 +60,14 @@ def _mem(compiled):
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--noa", type=int, default=4)
-    p.add_argument("--hm", default="HM-3")
-    p.add_argument("--stiffness", default="H")
-    p.add_argument("--duration", type=float, default=6.0)
-    p.add_argument("--window", type=float, default=2.0)
-    p.add_argument("--dt", type=float, default=4e-3)
+    add_swim_args(p)
     p.add_argument("--batch", type=int, default=1, help="gaits per call (vmapped)")
-    p.add_argument("--repeats", type=int, default=5)
     p.add_argument("--variants", default="forward,adjoint,chunks",
                    help="comma list of forward, adjoint, chunks, chunks-noremat, none")
     p.add_argument("--chunk", type=int, default=None,
                    help="steps per adjoint block / checkpointed chunk (default: each mode's own)")
-    p.add_argument("--x64", action="store_true", help="float64 (default float32, the library's default)")
     args = p.parse_args(argv)
-    if args.x64:
-        jax.config.update("jax_enable_x64", True)
-    print(banner())
-    opts = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
-    model = gradients.as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
-    base = mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0)
+    opts, model, base = swim_case(args)
     gaits = gradients.as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
     m, c = adjoint.chunking(opts.n_steps, args.chunk)
     block = args.chunk or adjoint.ADJOINT_BLOCK

@@ -36,26 +36,14 @@ import mubot_jax as mj  # noqa: E402
 from mubot_jax import xla  # noqa: E402
 from mubot_jax.physics import gradients  # noqa: E402
 from mubot_jax.physics.adjoint import BatchedAdjoint  # noqa: E402
-from _machine import banner  # noqa: E402
+from _machine import add_swim_args, swim_case  # noqa: E402
 
 
 def main(argv=None):
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    p.add_argument("--noa", type=int, default=4)
-    p.add_argument("--hm", default="HM-3")
-    p.add_argument("--stiffness", default="H")
-    p.add_argument("--duration", type=float, default=6.0)
-    p.add_argument("--window", type=float, default=2.0)
-    p.add_argument("--dt", type=float, default=4e-3)
-    p.add_argument("--repeats", type=int, default=5)
-    p.add_argument("--x64", action="store_true", help="float64 (default float32, the library's default)")
+    add_swim_args(p)
     args = p.parse_args(argv)
-    if args.x64:
-        jax.config.update("jax_enable_x64", True)
-    print(banner())
-    opts = mj.SimOptions(dt=args.dt, duration=args.duration, window=args.window)
-    model = gradients.as_float(mj.make_model(noa=args.noa, stiffness=args.stiffness, hm=args.hm))
-    gait = gradients.as_float(mj.travelling_wave_gait(args.noa, amplitude=3.0, frequency=2.0))
+    opts, model, gait = swim_case(args)
     print(f"case: NoA {args.noa}, {args.hm}, {args.stiffness}; {opts.duration:g} s swim = {opts.n_steps} RK4 steps "
           f"(dt {opts.dt:g}); window {opts.window:g} s; one swimmer; dtype {jax.numpy.result_type(float)}")
 
