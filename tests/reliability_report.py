@@ -76,8 +76,9 @@ def run_cli_cases() -> list:
             wall = time.perf_counter() - t0
             err = proc.stderr.strip()
             ok = proc.returncode == code and fragment in err and len(err.splitlines()) == 1
-            rows.append((what, "mubot-jax " + " ".join(a if a else "''" for a in argv), proc.returncode, wall,
-                         _first_line(err), ok))
+            # the scratch folder's path is this run's, not the reader's: show paths relative to it
+            line = _first_line(err).replace(str(Path(tmp).resolve()) + "/", "").replace(tmp + "/", "")
+            rows.append((what, "mubot-jax " + " ".join(a if a else "''" for a in argv), proc.returncode, wall, line, ok))
             print(f"{'ok ' if ok else 'BAD'} {what}: {proc.returncode} in {wall:.1f} s", file=sys.stderr)
     return rows
 
