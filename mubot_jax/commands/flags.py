@@ -350,14 +350,11 @@ def check_out_path(path: str, suffixes: tuple[str, ...], flag: str = "--out") ->
 
 
 def probe_writable(folder: str, flag: str = "--out") -> None:
-    """Create and delete a temp file in ``folder``: the one writability test that cannot be fooled
-    (``os.access`` says yes to root under ``/proc``, on read-only mounts and on full disks)."""
-    import tempfile
+    """:func:`mubot_jax.study.io.probe_writable` as a one-line usage error naming the flag."""
+    from ..study.io import probe_writable as probe
 
     try:
-        fd, name = tempfile.mkstemp(prefix=".mubot-jax-probe.", dir=folder)
-        os.close(fd)
-        os.unlink(name)
+        probe(folder)
     except OSError as exc:
         raise UsageError(f"{flag}: cannot write in {folder!r}: {exc.strerror or exc}") from None
 

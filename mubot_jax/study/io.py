@@ -102,13 +102,19 @@ def ensure_folder(path) -> Path:
         path.mkdir(parents=True, exist_ok=True)
     except OSError as exc:
         raise ValueError(f"cannot create the folder {path}: {exc.strerror or exc}") from None
-    try:  # os.access says yes to root on read-only mounts: try it
-        fd, probe = tempfile.mkstemp(prefix=".mubot-jax-probe.", dir=path)
-        os.close(fd)
-        os.unlink(probe)
+    try:
+        probe_writable(path)
     except OSError as exc:
         raise ValueError(f"cannot write in the folder {path}: {exc.strerror or exc}; give another --out") from None
     return path
+
+
+def probe_writable(folder) -> None:
+    """Create and delete a temp file in ``folder`` (OSError if that fails): the one writability test
+    that cannot be fooled (``os.access`` says yes to root under ``/proc`` and on read-only mounts)."""
+    fd, probe = tempfile.mkstemp(prefix=".mubot-jax-probe.", dir=folder)
+    os.close(fd)
+    os.unlink(probe)
 
 
 class DamagedFile(ValueError):

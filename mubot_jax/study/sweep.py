@@ -654,5 +654,8 @@ def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log
         work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
                 "no updates left to run (finished earlier; re-analysed)")
         print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, {work}", file=log)
+    # the cases none of whose repeats has a finite speed, from the rows just written (no re-read)
+    ok = {(r["noa"], r["stiffness"], r["hm"]) for r in rows if math.isfinite(r["speed_cm_s"])}
+    no_result = [case_name(n, s, h) for n in settings.noa for s, h in settings.cases() if (n, s, h) not in ok]
     return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows),
-            "no_result": cases_without_result(out, settings)}
+            "no_result": no_result}
