@@ -157,6 +157,20 @@ def to_gait_vector(z, config: EPHEConfig):
     return jnp.where(pm, phase, jnp.where(fm, freq, amp))
 
 
+def scale_amplitudes(gamma, scale, noa: int):
+    """γ (S, ..., 2·NoA) with its amplitude entries times ``scale`` (S,): the gait vectors of
+    searches whose voltage caps are ``scale · amplitude_max`` (the cap enters Eq. 15's map
+    linearly).  ``scale`` None: γ unchanged."""
+    if scale is None:
+        return gamma
+    gamma = jnp.asarray(gamma)
+    scale = jnp.asarray(scale, dtype=gamma.dtype)
+    if scale.ndim != 1 or scale.shape[0] != gamma.shape[0]:
+        raise ValueError(f"amplitude scale must have shape ({gamma.shape[0]},) (one per search), got {scale.shape}")
+    amp = ~(phase_mask(noa) | frequency_mask(noa))
+    return jnp.where(amp, gamma * scale.reshape((-1,) + (1,) * (gamma.ndim - 1)), gamma)
+
+
 def from_gait_vector(gamma, config: EPHEConfig):
     """Inverse of :func:`to_gait_vector` (phases taken in [0, 1); amplitudes/frequency strictly inside)."""
     gamma = jnp.asarray(gamma)

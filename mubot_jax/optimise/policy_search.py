@@ -25,7 +25,8 @@ from .gait_space import check_search, numpy_gait, z_gaits
 DEFAULT_RESTARTS = EPHE_RESTARTS  #: independent searches of :func:`optimize_gait_ephe` (mubot_jax.defaults)
 
 
-def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig):
+def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig, *,
+                amplitude_scale=None):
     """One EPHE update (Eq. 16–17) of S independent searches, all S·M rollouts in one batched call.
 
     Args:
@@ -34,6 +35,9 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
       models: the model(s) of the rollouts: shared, or with length-S·M leaves (search-major,
         rollout-minor; :func:`~mubot_jax.physics.model.stack_models`).
       options: integration settings.  config: EPHE settings (M = ``config.rollouts``).
+      amplitude_scale: optional (S,) factor on each search's sampled amplitudes — a per-search voltage
+        cap ``amplitude_scale · config.amplitude_max`` (the cap is linear in Eq. 15's map, so this is
+        EPHE with that cap); None: every search uses ``config.amplitude_max``.
 
     Returns:
       ``(states, info, z, rewards)``: the updated states, :func:`~mubot_jax.optimise.ephe.tell`'s
@@ -41,6 +45,7 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
     """
     z, gamma = ephe.batch_ask(states, keys, config)
     s_count, m_count, dim = z.shape
+    gamma = ephe.scale_amplitudes(gamma, amplitude_scale, config.noa)
     gaits = vector_to_gait(gamma.reshape(s_count * m_count, dim))
     rewards = batch_rewards(models, gaits, options).reshape(s_count, m_count)
     states, info = ephe.batch_tell(states, z, rewards, config)

@@ -8,7 +8,8 @@ Python API::
     write_report("results/sweep")                          # Figs. 4-7 and summary.md
     run_sweep(SweepSettings.quick(), "/tmp/q")             # a smoke run
 
-Per NoA group, each EPHE update is ONE :func:`~mubot_jax.optimise.policy_search.ephe_update` over
+The cases are points of the study engine (:mod:`mubot_jax.study.engine`, which ``mubot-jax
+explore`` runs too).  Per NoA group, each EPHE update is ONE :func:`~mubot_jax.optimise.policy_search.ephe_update` over
 every rollout of every selected case and repeat (``stack_models``: one model per rollout).  After every update
 the group's EPHE states and learning curves are checkpointed atomically; each update's PRNG key
 is derived from (seed, NoA, case, repeat, update index), so an interrupted run continues exactly
@@ -18,46 +19,34 @@ where it stopped and gives bit-identical results.  Results-folder layout: docs/e
 from __future__ import annotations
 
 import dataclasses
-import hashlib
-import io
 import json
 import math
 import sys
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
 from ..optimise import ephe
-from ..xla import watch_compiles
 from ..optimise.gait_space import check_seed
-from ..optimise.policy_search import ephe_update
-from ..physics.gait import Gait, gait_to_dict, vector_to_gait
-from ..physics.model import stack_models
 from ..physics.integrate import check_resolution
-from ..physics.rollout import SimOptions, batch_rewards
-from .analysis import analyze
-from .io import (DamagedFile, atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder,
-                 folder_lock, is_own_bookkeeping, read_json, write_csv)
+from ..physics.rollout import SimOptions
+from . import engine
+from .engine import settings_hash
+from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
 from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
                        HM_ORDER, HYDRO_PRESETS,
                        NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
                        case_name, normalized_stiffness_nmm, parse_hm, parse_stiffness_scale,
                        static_joint_amplitude_rad)
 
+SettingsMismatch = engine.SettingsMismatch  # the results folder was made with different settings
 FORMAT_VERSION = 1
 #: Settings added to format 1 after its first folders were written, with the value a folder whose
 #: settings.json lacks the key was made with (the model before the option existed).
 LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "fin_stiffness_ratio": FIN_STIFFNESS_RATIO}
-_INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
-_UPDATE_TAG = 0x5A3D
-
-
-class SettingsMismatch(ValueError):
-    """The results folder was made with different settings."""
 
 
 @dataclasses.dataclass(frozen=True)
@@ -157,124 +146,19 @@ class SweepSettings:
         return d
 
 
-def settings_hash(d: dict) -> str:
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
-
-
-# ---- settings / checkpoints ---------------------------------------------------------------------
-
-
 def check_settings(out: Path, settings: SweepSettings) -> dict:
-    """Create ``settings.json`` or refuse a folder made with different settings."""
-    d = settings.to_dict()
-    d_hash = settings_hash(d)
-    path = out / "settings.json"
-    if path.exists():
-        old = read_json(path, "sweep's settings (settings.json)")
-        if not (isinstance(old, dict) and isinstance(old.get("settings"), dict)):
-            raise DamagedFile(f"{path} does not hold a sweep's settings (no 'settings' object); "
-                              "use another --out folder")
-        old_settings = old["settings"]
-        if old.get("hash") == d_hash and old_settings == d:
-            return d
-        # a folder from before a setting existed was made with that setting's legacy value
-        missing = {k: v for k, v in LEGACY_SETTINGS.items() if k not in old_settings}
-        if missing and old.get("hash") == settings_hash(old_settings) and {**old_settings, **missing} == d:
-            return d
-        filled = {**old_settings, **missing}
-        diff = sorted(k for k in set(d) | set(filled) if d.get(k) != filled.get(k))
-        legacy = [f"{k}={missing[k]}" for k in diff if k in missing]
-        note = (f"; the folder predates {', '.join(k for k in diff if k in missing)}, so it was made with "
-                f"{', '.join(legacy)}" if legacy else "")
-        raise SettingsMismatch(
-            f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}{note}); "
-            "rerun with the same options or use another --out folder"
-        )
-    elif out.exists() and any(not is_own_bookkeeping(p) for p in out.iterdir()):
-        # (a temp file alone is the leftover of a crash during this very write, and the lock is
-        # this run's own: the folder is ours)
-        raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
-    atomic_write_json(path, {"hash": d_hash, "settings": d})
-    return d
+    """Create ``settings.json`` or refuse a folder made with different settings (a folder from
+    before a setting existed counts as made with its :data:`LEGACY_SETTINGS` value)."""
+    return engine.check_settings(out, settings, legacy=LEGACY_SETTINGS)
 
 
 def _checkpoint_path(out: Path, noa: int) -> Path:
-    return out / "checkpoints" / f"noa{noa}.npz"
-
-
-def _save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys) -> None:
-    buf = io.BytesIO()
-    arrays = {f"state_{f.name}": np.asarray(getattr(states, f.name)) for f in dataclasses.fields(states)}
-    arrays.update({f"curve_{k}": np.asarray(v) for k, v in curves.items()})
-    np.savez(buf, updates_done=np.asarray(done), search_keys=np.asarray(keys), **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    return engine.checkpoint_path(out, noa)
 
 
 def _load_checkpoint(path: Path, settings: "SweepSettings", noa: int):
-    """A group's checkpoint, checked against ``settings`` before any of it is used:
-    ``(states, curves, updates_done, search_keys)``.  :class:`DamagedFile` naming the file and what
-    is wrong for anything unreadable, incomplete or inconsistent (truncated, bit-flipped, edited)."""
-    fix = f"delete it to recompute NoA {noa} from the start (the other groups are kept)"
-
-    def damaged(what):
-        return DamagedFile(f"checkpoint {path} {what}; {fix}")
-
-    if not path.is_file():
-        raise damaged("is not a file")
-    try:
-        with np.load(path, allow_pickle=False) as z:
-            arrays = {k: z[k] for k in z.files}
-    except Exception as exc:  # noqa: BLE001 - zip/npy errors of every kind mean the same: damaged
-        raise damaged(f"cannot be read ({type(exc).__name__}: {exc})") from None
-    fields = [f.name for f in dataclasses.fields(ephe.EPHEState)]
-    need = ["updates_done", "search_keys", *(f"state_{f}" for f in fields),
-            *(f"curve_{k}" for k in ("mean_reward", "max_reward", "n_invalid"))]
-    missing = [k for k in need if k not in arrays]
-    if missing:
-        raise damaged(f"lacks {', '.join(missing)}")
-    S, D, U, M = len(settings.cases()) * settings.repeats, settings.ephe_config(noa).dim, settings.updates, settings.rollouts
-    shapes = {"state_mean": (S, D), "state_std": (S, D), "state_best_z": (S, D), "state_update": (S,),
-              "state_best_reward": (S,), "state_n_invalid": (S,), "curve_mean_reward": (U, S),
-              "curve_max_reward": (U, S), "curve_n_invalid": (U, S), "updates_done": ()}
-    for k, shape in shapes.items():
-        if arrays[k].shape != shape:
-            raise damaged(f"holds {k} of shape {arrays[k].shape}, these settings need {shape}")
-    for k in ("state_mean", "state_std", "state_best_z", "state_best_reward", "curve_mean_reward", "curve_max_reward"):
-        if arrays[k].dtype.kind != "f":
-            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not floating point")
-    for k in ("state_update", "state_n_invalid", "curve_n_invalid", "updates_done"):
-        if arrays[k].dtype.kind not in "iu":
-            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not integer")
-    done = int(arrays["updates_done"])
-    if not 0 <= done <= U:
-        raise damaged(f"says {done} updates were done, outside 0..{U}")
-    if not np.all(arrays["state_update"] == done):
-        raise damaged(f"has search states at update {sorted(set(arrays['state_update'].tolist()))}, "
-                      f"but says {done} updates were done")
-    for k in ("state_mean", "state_std", "state_best_z"):
-        if not np.all(np.isfinite(arrays[k])):
-            raise damaged(f"holds non-finite values in {k}")
-    if not np.all(arrays["state_std"] > 0):
-        raise damaged("holds a search width σ <= 0")
-    if np.any(np.isnan(arrays["state_best_reward"])) or np.any(arrays["state_best_reward"] == np.inf):
-        raise damaged("holds a NaN or +inf best reward")
-    mr, xr, ni = arrays["curve_mean_reward"], arrays["curve_max_reward"], arrays["curve_n_invalid"]
-    if np.any((ni < 0) | (ni > M)):
-        raise damaged(f"counts invalid rollouts outside 0..{M} per update")
-    # an update's curve entry is finite unless all its M rollouts diverged; a future one is empty
-    ran, empty = slice(0, done), slice(done, U)
-    for name, c in (("mean_reward", mr), ("max_reward", xr)):
-        if not np.all(np.isfinite(c[ran]) | (np.isnan(c[ran]) & (ni[ran] == M))):
-            raise damaged(f"has missing or non-finite {name} entries among its {done} updates")
-        if not np.all(np.isnan(c[empty])):
-            raise damaged(f"has {name} entries beyond its {done} updates (was the update count edited?)")
-    if np.any(ni[empty] != 0):
-        raise damaged(f"counts invalid rollouts beyond its {done} updates")
-    if not np.array_equal(arrays["state_n_invalid"], ni.sum(axis=0)):
-        raise damaged("has invalid-rollout counts that disagree with its learning curves")
-    states = ephe.EPHEState(**{f: jnp.asarray(arrays[f"state_{f}"]) for f in fields})
-    curves = {k: arrays[f"curve_{k}"].copy() for k in ("mean_reward", "max_reward", "n_invalid")}
-    return states, curves, done, arrays["search_keys"].copy()
+    """A group's checkpoint, checked (:func:`mubot_jax.study.engine.load_checkpoint`)."""
+    return engine.load_checkpoint(path, settings, noa, len(settings.cases()))
 
 
 # ---- one NoA group -------------------------------------------------------------------------------
@@ -288,134 +172,31 @@ def settings_case_model(settings: SweepSettings, noa: int, stiffness: str, hm: s
                       pressure_planes=settings.pressure_planes, fin_stiffness_ratio=settings.fin_stiffness_ratio)
 
 
-def _search_keys(settings: SweepSettings, noa: int):
-    """Per search (case-major, repeat-minor) base keys, from (seed, NoA, case code, repeat) only,
-    so a case's stream does not depend on which other cases are selected."""
-    base = jax.random.fold_in(jax.random.PRNGKey(settings.seed), noa)
-    keys, init_keys = [], []
-    for s, h in settings.cases():
-        code = STIFFNESS_ORDER.index(s) * len(HM_ORDER) + HM_ORDER.index(h)
-        for r in range(settings.repeats):
-            keys.append(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(base, _UPDATE_TAG), code), r))
-            # common random initial conditions: repeat r starts from the same η in every case of a NoA
-            init_keys.append(jax.random.fold_in(jax.random.fold_in(base, _INIT_TAG), r))
-    return np.stack([np.asarray(k) for k in keys]), np.stack([np.asarray(k) for k in init_keys])
-
-
-def _group_models(settings: SweepSettings, noa: int):
-    models = [settings_case_model(settings, noa, s, h) for s, h in settings.cases()]
-    stacked = stack_models(models)
-    per = settings.repeats * settings.rollouts
-    return models, jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
-
-
-def _update_keys(search_keys, u: int):
-    return jax.vmap(lambda k: jax.random.fold_in(k, u))(jnp.asarray(search_keys))
-
-
-def _run_group(settings, out, noa, pbar, budget, callback):
-    """Run/continue the EPHE updates of one NoA group.  Returns (rollouts done, stopped?)."""
-    cfg = settings.ephe_config(noa)
-    opts = settings.options()
-    s_count = len(settings.cases()) * settings.repeats
-    m = settings.rollouts
-    path = _checkpoint_path(out, noa)
-    search_keys, init_keys = _search_keys(settings, noa)
-    if path.exists():
-        states, curves, done, saved_keys = _load_checkpoint(path, settings, noa)
-        if saved_keys.shape != search_keys.shape or not np.array_equal(saved_keys, search_keys):
-            raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
-    else:
-        states = ephe.batch_init(jnp.asarray(init_keys), cfg)
-        curves = {k: np.full((settings.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
-        curves["n_invalid"] = np.zeros((settings.updates, s_count), np.int64)
-        done = 0
-        _save_checkpoint(path, states, curves, done, search_keys)
-    if done >= settings.updates:
-        return 0, False
-    _, models = _group_models(settings, noa)
-    n_roll = 0
-    for u in range(done, settings.updates):
-        if budget is not None and budget[0] <= 0:
-            return n_roll, True
-        states, info, _, _ = ephe_update(states, _update_keys(search_keys, u), models, opts, cfg)
-        curves["mean_reward"][u] = np.asarray(info["mean_reward"])
-        curves["max_reward"][u] = np.asarray(info["max_reward"])
-        curves["n_invalid"][u] = np.asarray(info["n_invalid"])
-        _save_checkpoint(path, states, curves, u + 1, search_keys)
-        n_roll += s_count * m
-        if pbar is not None:
-            pbar.update(1)
-            pbar.set_postfix(noa=noa, best=f"{np.nanmax(curves['max_reward'][u]) * 100:.2f}cm/s")
-        if budget is not None:
-            budget[0] -= 1
-        if callback is not None:
-            callback(noa, u)
-    return n_roll, False
+def case_points(settings: SweepSettings, noa: int) -> list:
+    """The cases of one NoA group as the engine's points, with their Table I stream codes: a
+    case's code is its position in (STIFFNESS_ORDER × HM_ORDER), whichever cases are selected."""
+    return [engine.Point(name=case_name(noa, s, h), model=settings_case_model(settings, noa, s, h),
+                         stream=STIFFNESS_ORDER.index(s) * len(HM_ORDER) + HM_ORDER.index(h))
+            for s, h in settings.cases()]
 
 
 # ---- finalisation: per-case analyses, JSON, CSV --------------------------------------------------
 
 
-def _gait_record(gamma):
-    """A gait's JSON record with its Eq. 15 vector γ beside it."""
-    return {**gait_to_dict(vector_to_gait(jnp.asarray(gamma))), "gamma": np.asarray(gamma).tolist()}
-
-
-def _balancing(thrust: dict):
-    others = {k: v for k, v in thrust.items() if k != "friction" and v is not None}
-    if not others:
-        return None
-    return max(others, key=lambda k: others[k])
-
-
 def _finalize_group(settings, out, noa):
-    cfg = settings.ephe_config(noa)
-    opts = settings.options()
-    path = _checkpoint_path(out, noa)
-    states, curves, done, _ = _load_checkpoint(path, settings, noa)
-    if done != settings.updates:
-        raise RuntimeError(f"{path} holds {done} of {settings.updates} updates; cannot finalise it")
-    models, stacked = _group_models(settings, noa)
-    R, m = settings.repeats, settings.rollouts
-    s_count = len(models) * R
-    gam_mean = np.asarray(ephe.to_gait_vector(states.mean, cfg))  # (S, D)
-    gam_best = np.asarray(ephe.to_gait_vector(states.best_z, cfg))
-    # exact reward of each final mean gait; padded to the update batch size (one compiled shape)
-    pad = np.repeat(gam_mean, m, axis=0)
-    final = np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+    points = case_points(settings, noa)
     rows = []
-    for c, ((s, h), model) in enumerate(zip(settings.cases(), models)):
+    for ((s, h), point, reps) in zip(settings.cases(), points, engine.analyse_group(settings, out, noa, points)):
+        model = point.model
         bl = float(model.body_length)
-        reps = []
-        for r in range(R):
-            i = c * R + r
-            g = vector_to_gait(jnp.asarray(gam_mean[i]))
-            gait = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
-            speed = float(final[i])
-            a = analyze(model, gait, opts, reward=speed)
-            reps.append({
-                "repeat": r,
-                "best_gait": _gait_record(gam_mean[i]),
-                "final_speed_m_s": speed,
-                "final_speed_cm_s": speed * 100,
-                "final_speed_BL_s": speed / bl,
-                "best_sampled": {"gait": _gait_record(gam_best[i]), "reward_m_s": float(np.asarray(states.best_reward)[i])},
-                "final_sigma": np.asarray(states.std[i]).tolist(),
-                "n_invalid": int(np.asarray(states.n_invalid)[i]),
-                "learning_curve": {k: curves[k][:, i].tolist() for k in ("mean_reward", "max_reward", "n_invalid")},
-                "analysis": a,
-            })
-        speeds = np.array([rp["final_speed_m_s"] for rp in reps])
-        best = int(np.nanargmax(np.where(np.isfinite(speeds), speeds, -np.inf))) if np.any(np.isfinite(speeds)) else 0
+        best = engine.best_repeat(reps)
         ab = reps[best]["analysis"]
         summary = {
             "best_repeat": best,
             "speed_cm_s": reps[best]["final_speed_cm_s"],
             "speed_BL_s": reps[best]["final_speed_BL_s"],
             # over the repeats with a result (NaN, stored as null, when none has one)
-            "speed_cm_s_mean": float(np.mean(speeds[np.isfinite(speeds)]) * 100) if np.isfinite(speeds).any() else None,
-            "speed_cm_s_std": float(np.std(speeds[np.isfinite(speeds)]) * 100) if np.isfinite(speeds).any() else None,
+            **engine.speed_stats(reps),
             "wavelength_m": ab.get("wavelength_m"),
             "waves_per_segment": ab.get("waves_per_segment"),
             "wavelength_midline_m": ab.get("wavelength_midline_m"),
@@ -425,7 +206,7 @@ def _finalize_group(settings, out, noa):
             "thrust_total_N": ab.get("thrust_total_N"),
             "tail_torque_rms_Nm": ab.get("tail_torque_rms_Nm"),
             "drag_thrust_per_link_N": ab.get("drag_thrust_per_link_N"),
-            "balancing_mechanism": _balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
+            "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
         }
         ca, cp = HYDRO_PRESETS[h]
         static_joint = static_joint_amplitude_rad(model, settings.amplitude_max)  # the regime parameter
@@ -605,37 +386,12 @@ def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log
     if stale and log is not None:
         print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
     n_groups = len(settings.noa)
-    done0 = 0
-    for noa in settings.noa:
-        p = _checkpoint_path(out, noa)
-        if p.exists():
-            done0 += _load_checkpoint(p, settings, noa)[2]
-    pbar = None
-    if progress:
-        from tqdm.auto import tqdm
-
-        # smoothing=0: the rate is the average over the whole run, from which compile time is taken
-        # out below, so the ETA does not jump when a compile stalls the bar
-        pbar = tqdm(total=settings.updates * n_groups, initial=done0, desc="EPHE updates", unit="upd",
-                    file=log, dynamic_ncols=True, smoothing=0)
-    budget = None if stop_after_updates is None else [int(stop_after_updates)]
     t0 = time.perf_counter()
-    n_roll = 0
-    def compile_time_out_of_eta(event, name, seconds):
-        if pbar is not None and event == "done":
-            pbar.start_t += seconds  # tqdm's rate is n / (now - start_t): compiles are left out
-
-    try:
-        with watch_compiles(compile_time_out_of_eta):
-            for noa in settings.noa:
-                n, stopped = _run_group(settings, out, noa, pbar, budget, callback)
-                n_roll += n
-                if stopped:
-                    return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-    finally:
-        if pbar is not None:
-            pbar.close()
-    t_opt = time.perf_counter() - t0
+    groups = {noa: case_points(settings, noa) for noa in settings.noa}
+    n_roll, stopped, t_opt = engine.optimise(settings, out, groups, progress=progress,
+                                             stop_after_updates=stop_after_updates, callback=callback, log=log)
+    if stopped:
+        return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
     if n_roll == 0 and _is_finished(out, settings, log):
         # finished earlier and analysed by this version of the analysis: nothing to redo
         if log is not None:

@@ -1,0 +1,161 @@
+"""``mubot-jax explore``: EPHE-optimised gaits over a grid of design, fluid and drive parameters."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from . import UsageError
+from .flags import add_bounds_args, bounds_from_args, check_work, path_type, seed_type
+
+DEFAULT_OUT = "results/explore"
+QUICK_OUT = "results/explore_quick"
+
+
+def _axis_type(text):
+    """``--grid`` checks each axis as it is parsed (before JAX loads); kept as the text it was."""
+    from ..study.grid import parse_axis
+
+    try:
+        parse_axis(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+    return text
+
+
+def register(subparsers):
+    from .. import defaults as _d
+    from ..study.grid import DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS
+
+    names = "\n".join(f"  {n:<11} {what}" + (f" [{unit}]" if unit else "") for n, (what, unit, *_rest) in PARAMETERS.items())
+    fixed = ", ".join(f"{n}={'protocol cap' if v is None and n == 'cap' else 'hm' if v is None else v}"
+                      for n, v in FIXED.items())
+    p = subparsers.add_parser(
+        "explore",
+        help="EPHE gait optimisation over a grid of parameters (default: the dense stiffness study)",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        description="Optimise the gait of every point of a grid with EPHE (the paper's protocol unless changed), "
+        "all points of one NoA in one batched call per update; resumable (rerun the same command), a folder "
+        "made with other settings is refused. Writes results.csv (one row per point and repeat), results.json, "
+        "summary.md and figures. Default grid: " + " ".join(DEFAULT_GRID_SPECS) + " (K̂b from 0.25 to 2 × "
+        "Table I's H; L, M, H among the values).",
+        epilog="grid parameters (--grid NAME=VALUES; VALUES a list a,b,c, a range start:stop:count, or "
+        "start:stop:count:log):\n" + names + f"\nparameters that are not axes: {fixed}\n"
+        "examples:\n  mubot-jax explore --grid noa=4 --grid stiffness=0.02:0.12:6 --grid fin_ratio=1:8:4\n"
+        "  mubot-jax explore --preset sweep      # Table I as a grid: the sweep's numbers",
+    )
+    p.add_argument("--grid", action="append", metavar="NAME=VALUES", default=None, type=_axis_type,
+                   help="one axis of the grid (repeatable); with any --grid the grid is exactly the axes given")
+    p.add_argument("--preset", choices=tuple(PRESETS), default=None,
+                   help="a predefined grid: stiffness (the default study), sweep (Table I's 36 cases), quick "
+                   "(a < 1 min smoke run, with a small protocol)")
+    p.add_argument("--quick", action="store_true", help="same as --preset quick")
+    p.add_argument("--repeats", type=int, help=f"independent searches per point, >= 1 (default {_d.SWEEP_REPEATS})")
+    p.add_argument("--updates", type=int, help=f"EPHE updates, >= 1 (default {_d.DEFAULT_UPDATES})")
+    p.add_argument("--rollouts", type=int, help=f"rollouts per update M, >= 1 (default {_d.DEFAULT_ROLLOUTS})")
+    p.add_argument("--elite", type=int, help=f"best rollouts used per update K, 1..M (default {_d.DEFAULT_ELITE}; "
+                   "M/2 with --rollouts)")
+    p.add_argument("--duration", type=float, help=f"swim length, s (default {_d.DURATION:g})")
+    p.add_argument("--window", type=float, help=f"reward window at the end of the swim, s (default {_d.WINDOW:g})")
+    p.add_argument("--dt", type=float, help=f"integration step, s (default {_d.DT:g}, docs/convergence.md)")
+    p.add_argument("--seed", type=seed_type, help="PRNG seed, 0..4294967295 (default 0)")
+    p.add_argument("--stiffness-scale", choices=_d.STIFFNESS_SCALE_NAMES,
+                   help=f"reading of Eq. 13 that turns K̂b into K̃b (default {_d.DEFAULT_STIFFNESS_SCALE}; docs/model.md §1.1)")
+    p.add_argument("--pressure-planes", choices=_d.PRESSURE_PLANES,
+                   help=f"AMV planes that carry Eq. 5's pressure (default {_d.DEFAULT_PRESSURE_PLANES}; docs/model.md §3.2.1)")
+    add_bounds_args(p)
+    p.add_argument("--out", default=None, type=path_type,
+                   help=f"results folder (default {DEFAULT_OUT}; {QUICK_OUT} with --quick)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bar")
+    p.add_argument("--stop-after-updates", type=int, default=None, help=argparse.SUPPRESS)  # test hook
+    p.set_defaults(func=run)
+
+
+def grid_from_args(args) -> tuple:
+    """The grid the arguments ask for, parsed and checked (no JAX): ``(specs, preset)``."""
+    from ..study.grid import PRESETS, parse_grid
+
+    preset = "quick" if args.quick else args.preset
+    if args.quick and args.preset not in (None, "quick"):
+        raise UsageError("--quick and --preset choose different grids; give one")
+    if args.grid and preset is not None:
+        raise UsageError("--grid and --preset both give the grid; give one")
+    specs = tuple(args.grid) if args.grid else PRESETS[preset or "stiffness"]
+    try:
+        grid = parse_grid(specs)
+    except ValueError as exc:
+        raise UsageError(str(exc)) from None
+    return grid, preset
+
+
+def _check_size(grid, args, preset) -> None:
+    """Refuse, before JAX loads, a study this machine cannot finish or hold (the estimate said)."""
+    from .. import defaults as _d
+    from ..study.grid import grid_size
+
+    quick = preset == "quick"
+    repeats = args.repeats or (2 if quick else _d.SWEEP_REPEATS)
+    updates = args.updates or (2 if quick else _d.DEFAULT_UPDATES)
+    rollouts = args.rollouts or (8 if quick else _d.DEFAULT_ROLLOUTS)
+    duration, dt = args.duration or (1.0 if quick else _d.DURATION), args.dt or _d.DT
+    if dt <= 0 or duration <= 0:
+        return  # the settings refuse these with their own message
+    points = grid_size(grid)
+    noas = dict(grid).get("noa", (4,))
+    per_group = points // len(noas)
+    check_work(f"this study ({points} points)", points * repeats * rollouts * (updates + 1), duration / dt,
+               memory_bytes=per_group * repeats * rollouts * 4096.0)
+
+
+def settings_from_args(args):
+    from ..study.explore import ExploreSettings
+
+    grid, preset = grid_from_args(args)
+    fields = {}
+    for name in ("repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
+                 "stiffness_scale", "pressure_planes"):
+        v = getattr(args, name, None)
+        if v is not None:
+            fields[name] = v
+    fields.update(bounds_from_args(args))
+    if "elite" not in fields and "rollouts" in fields:
+        fields["elite"] = max(1, fields["rollouts"] // 2)
+    if preset is not None:
+        return ExploreSettings.preset(preset, **fields)
+    return ExploreSettings(grid=grid, **fields)
+
+
+def run(args) -> int:
+    grid, preset = grid_from_args(args)  # checked before JAX loads
+    _check_size(grid, args, preset)
+    if args.stop_after_updates is not None and args.stop_after_updates < 0:
+        raise UsageError("--stop-after-updates must be >= 0")
+    from ..study.explore import load_points, run_explore
+    from ..study.explore_figures import summary_markdown, write_figures
+    from ..study.io import atomic_write_bytes
+
+    settings = settings_from_args(args)
+    if args.out is None:
+        args.out = QUICK_OUT if preset == "quick" else DEFAULT_OUT
+    res = run_explore(settings, args.out, progress=not args.no_progress, stop_after_updates=args.stop_after_updates)
+    if not res["complete"]:
+        print(f"explore stopped after {res['rollouts']} rollouts; rerun the same command to continue")
+        return 3
+    if len(res["no_result"]) == res["points"]:
+        print(f"mubot-jax explore: error: none of the {res['points']} points has a valid result (every rollout "
+              f"diverged or was invalid; try a smaller --dt or a lower --amplitude-max); see {args.out}/results.csv",
+              file=sys.stderr)
+        return 1
+    records = load_points(args.out)
+    figures = write_figures(args.out, records, settings.grid)
+    from pathlib import Path
+
+    text = summary_markdown(records, settings.grid, settings)
+    atomic_write_bytes(Path(args.out) / "summary.md", text.encode())
+    print("\n".join(text.splitlines()[:5]))
+    print(f"results: {args.out}/results.csv, {args.out}/summary.md, figures: "
+          + ", ".join(f"{args.out}/figures/{f}" for f in figures))
+    if res["no_result"]:
+        print(f"warning: {len(res['no_result'])} of {res['points']} points have no valid result: "
+              f"{', '.join(res['no_result'])}", file=sys.stderr)
+    return 0

@@ -1,0 +1,391 @@
+"""The gait-optimisation engine of every study: EPHE over a set of design points, batched per NoA,
+checkpointed after every update, resumable bit-identically.
+
+A study (the Table I sweep, :mod:`mubot_jax.study.sweep`; a design-space grid,
+:mod:`mubot_jax.study.explore`) is a list of :class:`Point` per NoA group and a protocol (repeats,
+updates, rollouts, swim length, EPHE bounds: the fields of its settings).  Per group, each EPHE
+update is ONE :func:`~mubot_jax.optimise.policy_search.ephe_update` over every rollout of every
+point and repeat (one model per rollout).  After every update the group's EPHE states and learning
+curves are written atomically to ``checkpoints/noa<N>.npz``; each update's PRNG key is derived from
+(seed, NoA, the point's stream code, repeat, update index) only, so an interrupted run continues
+exactly where it stopped, and a point's result does not depend on which other points are selected.
+
+The study supplies the records it writes (case records, point records, CSV); everything up to and
+including each repeat's final gait, exact reward and analysis (:func:`analyse_group`) is here,
+once.  The settings object is duck-typed: ``seed``, ``repeats``, ``updates``, ``rollouts``,
+``amplitude_max``, ``options()`` and ``ephe_config(noa)``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import io
+import json
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from ..optimise import ephe
+from ..optimise.policy_search import ephe_update
+from ..physics.gait import Gait, gait_to_dict, vector_to_gait
+from ..physics.model import Model, stack_models
+from ..physics.rollout import batch_rewards
+from ..xla import watch_compiles
+from .analysis import analyze
+from .io import DamagedFile, atomic_write_bytes, atomic_write_json, is_own_bookkeeping, read_json
+
+_INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
+_UPDATE_TAG = 0x5A3D
+#: stream codes are folded into a PRNG key as 32-bit data; kept to 31 bits so they are valid
+#: int32 and uint32 alike
+MAX_STREAM = 2**31 - 1
+
+
+class SettingsMismatch(ValueError):
+    """The results folder was made with different settings."""
+
+
+@dataclasses.dataclass(frozen=True)
+class Point:
+    """One design point of a study: a swimmer whose gait is optimised (``repeats`` searches).
+
+    name: file-safe, unique within the study (``cases/<name>.json``, ``points/<name>.json``).
+    model: its :class:`Model` (``model.noa`` = its group's NoA).
+    stream: the code of its PRNG stream of update samples, 0..2³¹−1.  Points with the same code
+      draw the same sampling noise (common random numbers: their differences are the design's,
+      not the sampler's); the Table I cases keep the codes they always had.
+    amplitude_max: its voltage cap e_max, V, or None for the protocol's (``settings.amplitude_max``).
+    """
+
+    name: str
+    model: Model
+    stream: int
+    amplitude_max: float | None = None
+
+
+# ---- settings ----------------------------------------------------------------------------------
+
+
+def settings_hash(d: dict) -> str:
+    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+
+
+# ---- settings / checkpoints ---------------------------------------------------------------------
+
+
+def check_settings(out: Path, settings, legacy: dict | None = None) -> dict:
+    """Create ``settings.json`` or refuse a folder made with different settings.  ``legacy``:
+    settings added after a folder format's first folders, with the value a folder lacking the key
+    was made with."""
+    legacy = legacy or {}
+    d = settings.to_dict()
+    d_hash = settings_hash(d)
+    path = out / "settings.json"
+    if path.exists():
+        old = read_json(path, "study's settings (settings.json)")
+        if not (isinstance(old, dict) and isinstance(old.get("settings"), dict)):
+            raise DamagedFile(f"{path} does not hold a study's settings (no 'settings' object); "
+                              "use another --out folder")
+        old_settings = old["settings"]
+        if old.get("hash") == d_hash and old_settings == d:
+            return d
+        # a folder from before a setting existed was made with that setting's legacy value
+        missing = {k: v for k, v in legacy.items() if k not in old_settings}
+        if missing and old.get("hash") == settings_hash(old_settings) and {**old_settings, **missing} == d:
+            return d
+        filled = {**old_settings, **missing}
+        diff = sorted(k for k in set(d) | set(filled) if d.get(k) != filled.get(k))
+        was = [f"{k}={missing[k]}" for k in diff if k in missing]
+        note = (f"; the folder predates {', '.join(k for k in diff if k in missing)}, so it was made with "
+                f"{', '.join(was)}" if was else "")
+        raise SettingsMismatch(
+            f"results folder {out} was made with different settings (differs in: {', '.join(diff) or 'hash'}{note}); "
+            "rerun with the same options or use another --out folder"
+        )
+    elif out.exists() and any(not is_own_bookkeeping(p) for p in out.iterdir()):
+        # (a temp file alone is the leftover of a crash during this very write, and the lock is
+        # this run's own: the folder is ours)
+        raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
+    atomic_write_json(path, {"hash": d_hash, "settings": d})
+    return d
+
+
+# ---- checkpoints ---------------------------------------------------------------------------------
+
+
+def checkpoint_path(out: Path, noa: int) -> Path:
+    return Path(out) / "checkpoints" / f"noa{noa}.npz"
+
+
+def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys) -> None:
+    buf = io.BytesIO()
+    arrays = {f"state_{f.name}": np.asarray(getattr(states, f.name)) for f in dataclasses.fields(states)}
+    arrays.update({f"curve_{k}": np.asarray(v) for k, v in curves.items()})
+    np.savez(buf, updates_done=np.asarray(done), search_keys=np.asarray(keys), **arrays)
+    atomic_write_bytes(path, buf.getvalue())
+
+
+def load_checkpoint(path: Path, settings, noa: int, n_points: int):
+    """A group's checkpoint, checked against ``settings`` (``n_points`` points in the group) before
+    any of it is used: ``(states, curves, updates_done, search_keys)``.  :class:`DamagedFile`
+    naming the file and what is wrong for anything unreadable, incomplete or inconsistent
+    (truncated, bit-flipped, edited)."""
+    fix = f"delete it to recompute NoA {noa} from the start (the other groups are kept)"
+
+    def damaged(what):
+        return DamagedFile(f"checkpoint {path} {what}; {fix}")
+
+    if not path.is_file():
+        raise damaged("is not a file")
+    try:
+        with np.load(path, allow_pickle=False) as z:
+            arrays = {k: z[k] for k in z.files}
+    except Exception as exc:  # noqa: BLE001 - zip/npy errors of every kind mean the same: damaged
+        raise damaged(f"cannot be read ({type(exc).__name__}: {exc})") from None
+    fields = [f.name for f in dataclasses.fields(ephe.EPHEState)]
+    need = ["updates_done", "search_keys", *(f"state_{f}" for f in fields),
+            *(f"curve_{k}" for k in ("mean_reward", "max_reward", "n_invalid"))]
+    missing = [k for k in need if k not in arrays]
+    if missing:
+        raise damaged(f"lacks {', '.join(missing)}")
+    S, D, U, M = n_points * settings.repeats, settings.ephe_config(noa).dim, settings.updates, settings.rollouts
+    shapes = {"state_mean": (S, D), "state_std": (S, D), "state_best_z": (S, D), "state_update": (S,),
+              "state_best_reward": (S,), "state_n_invalid": (S,), "curve_mean_reward": (U, S),
+              "curve_max_reward": (U, S), "curve_n_invalid": (U, S), "updates_done": ()}
+    for k, shape in shapes.items():
+        if arrays[k].shape != shape:
+            raise damaged(f"holds {k} of shape {arrays[k].shape}, these settings need {shape}")
+    for k in ("state_mean", "state_std", "state_best_z", "state_best_reward", "curve_mean_reward", "curve_max_reward"):
+        if arrays[k].dtype.kind != "f":
+            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not floating point")
+    for k in ("state_update", "state_n_invalid", "curve_n_invalid", "updates_done"):
+        if arrays[k].dtype.kind not in "iu":
+            raise damaged(f"holds {k} of dtype {arrays[k].dtype}, not integer")
+    done = int(arrays["updates_done"])
+    if not 0 <= done <= U:
+        raise damaged(f"says {done} updates were done, outside 0..{U}")
+    if not np.all(arrays["state_update"] == done):
+        raise damaged(f"has search states at update {sorted(set(arrays['state_update'].tolist()))}, "
+                      f"but says {done} updates were done")
+    for k in ("state_mean", "state_std", "state_best_z"):
+        if not np.all(np.isfinite(arrays[k])):
+            raise damaged(f"holds non-finite values in {k}")
+    if not np.all(arrays["state_std"] > 0):
+        raise damaged("holds a search width σ <= 0")
+    if np.any(np.isnan(arrays["state_best_reward"])) or np.any(arrays["state_best_reward"] == np.inf):
+        raise damaged("holds a NaN or +inf best reward")
+    mr, xr, ni = arrays["curve_mean_reward"], arrays["curve_max_reward"], arrays["curve_n_invalid"]
+    if np.any((ni < 0) | (ni > M)):
+        raise damaged(f"counts invalid rollouts outside 0..{M} per update")
+    # an update's curve entry is finite unless all its M rollouts diverged; a future one is empty
+    ran, empty = slice(0, done), slice(done, U)
+    for name, c in (("mean_reward", mr), ("max_reward", xr)):
+        if not np.all(np.isfinite(c[ran]) | (np.isnan(c[ran]) & (ni[ran] == M))):
+            raise damaged(f"has missing or non-finite {name} entries among its {done} updates")
+        if not np.all(np.isnan(c[empty])):
+            raise damaged(f"has {name} entries beyond its {done} updates (was the update count edited?)")
+    if np.any(ni[empty] != 0):
+        raise damaged(f"counts invalid rollouts beyond its {done} updates")
+    if not np.array_equal(arrays["state_n_invalid"], ni.sum(axis=0)):
+        raise damaged("has invalid-rollout counts that disagree with its learning curves")
+    states = ephe.EPHEState(**{f: jnp.asarray(arrays[f"state_{f}"]) for f in fields})
+    curves = {k: arrays[f"curve_{k}"].copy() for k in ("mean_reward", "max_reward", "n_invalid")}
+    return states, curves, done, arrays["search_keys"].copy()
+
+
+# ---- one NoA group -------------------------------------------------------------------------------
+
+
+def search_keys(settings, noa: int, points):
+    """Per search (point-major, repeat-minor) base keys, from (seed, NoA, the point's stream code,
+    repeat) only, so a point's stream does not depend on which other points are selected."""
+    base = jax.random.fold_in(jax.random.PRNGKey(settings.seed), noa)
+    keys, init_keys = [], []
+    for p in points:
+        for r in range(settings.repeats):
+            keys.append(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(base, _UPDATE_TAG), p.stream), r))
+            # common random initial conditions: repeat r starts from the same η at every point of a NoA
+            init_keys.append(jax.random.fold_in(jax.random.fold_in(base, _INIT_TAG), r))
+    return np.stack([np.asarray(k) for k in keys]), np.stack([np.asarray(k) for k in init_keys])
+
+
+def group_models(settings, points):
+    """The group's models, one per rollout (point-major, then repeat, then rollout)."""
+    stacked = stack_models([p.model for p in points])
+    per = settings.repeats * settings.rollouts
+    return jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
+
+
+def amplitude_scales(settings, points):
+    """Per search (S,) factor e_max(point)/e_max(protocol) on the sampled amplitudes, or None when
+    every point uses the protocol's cap (then the update is exactly the one-cap update)."""
+    caps = [settings.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points]
+    if all(c == settings.amplitude_max for c in caps):
+        return None
+    return np.repeat(np.asarray(caps, dtype=float) / settings.amplitude_max, settings.repeats)
+
+
+def _update_keys(keys, u: int):
+    return jax.vmap(lambda k: jax.random.fold_in(k, u))(jnp.asarray(keys))
+
+
+def run_group(settings, out, noa, points, pbar=None, budget=None, callback=None):
+    """Run/continue the EPHE updates of one NoA group.  Returns (rollouts done, stopped?)."""
+    cfg = settings.ephe_config(noa)
+    opts = settings.options()
+    s_count = len(points) * settings.repeats
+    m = settings.rollouts
+    path = checkpoint_path(out, noa)
+    keys, init_keys = search_keys(settings, noa, points)
+    if path.exists():
+        states, curves, done, saved_keys = load_checkpoint(path, settings, noa, len(points))
+        if saved_keys.shape != keys.shape or not np.array_equal(saved_keys, keys):
+            raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
+    else:
+        states = ephe.batch_init(jnp.asarray(init_keys), cfg)
+        curves = {k: np.full((settings.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
+        curves["n_invalid"] = np.zeros((settings.updates, s_count), np.int64)
+        done = 0
+        save_checkpoint(path, states, curves, done, keys)
+    if done >= settings.updates:
+        return 0, False
+    models = group_models(settings, points)
+    scale = amplitude_scales(settings, points)
+    n_roll = 0
+    for u in range(done, settings.updates):
+        if budget is not None and budget[0] <= 0:
+            return n_roll, True
+        states, info, _, _ = ephe_update(states, _update_keys(keys, u), models, opts, cfg, amplitude_scale=scale)
+        curves["mean_reward"][u] = np.asarray(info["mean_reward"])
+        curves["max_reward"][u] = np.asarray(info["max_reward"])
+        curves["n_invalid"][u] = np.asarray(info["n_invalid"])
+        save_checkpoint(path, states, curves, u + 1, keys)
+        n_roll += s_count * m
+        if pbar is not None:
+            pbar.update(1)
+            pbar.set_postfix(noa=noa, best=f"{np.nanmax(curves['max_reward'][u]) * 100:.2f}cm/s")
+        if budget is not None:
+            budget[0] -= 1
+        if callback is not None:
+            callback(noa, u)
+    return n_roll, False
+
+
+def updates_done(settings, out, groups: dict) -> int:
+    """EPHE updates already checkpointed in ``out``, summed over the groups ``{noa: points}``."""
+    done = 0
+    for noa, points in groups.items():
+        p = checkpoint_path(out, noa)
+        if p.exists():
+            done += load_checkpoint(p, settings, noa, len(points))[2]
+    return done
+
+
+def optimise(settings, out, groups: dict, *, progress=True, stop_after_updates=None, callback=None, log=None):
+    """Run (or continue) every group's EPHE updates, in the order of ``groups`` (``{noa: points}``),
+    with one progress bar whose ETA leaves compile time out.  Returns ``(rollouts, stopped, seconds)``."""
+    pbar = None
+    if progress:
+        from tqdm.auto import tqdm
+
+        # smoothing=0: the rate is the average over the whole run, from which compile time is taken
+        # out below, so the ETA does not jump when a compile stalls the bar
+        pbar = tqdm(total=settings.updates * len(groups), initial=updates_done(settings, out, groups),
+                    desc="EPHE updates", unit="upd", file=log, dynamic_ncols=True, smoothing=0)
+    budget = None if stop_after_updates is None else [int(stop_after_updates)]
+    t0 = time.perf_counter()
+    n_roll = 0
+
+    def compile_time_out_of_eta(event, name, seconds):
+        if pbar is not None and event == "done":
+            pbar.start_t += seconds  # tqdm's rate is n / (now - start_t): compiles are left out
+
+    try:
+        with watch_compiles(compile_time_out_of_eta):
+            for noa, points in groups.items():
+                n, stopped = run_group(settings, out, noa, points, pbar, budget, callback)
+                n_roll += n
+                if stopped:
+                    return n_roll, True, time.perf_counter() - t0
+    finally:
+        if pbar is not None:
+            pbar.close()
+    return n_roll, False, time.perf_counter() - t0
+
+
+# ---- finalisation: each repeat's final gait, exact reward and analysis ---------------------------
+
+
+def gait_record(gamma):
+    """A gait's JSON record with its Eq. 15 vector γ beside it."""
+    return {**gait_to_dict(vector_to_gait(jnp.asarray(gamma))), "gamma": np.asarray(gamma).tolist()}
+
+
+def analyse_group(settings, out, noa, points) -> list:
+    """Every repeat of every point of a finished group: a list (per point) of lists (per repeat) of
+    records — final mean gait, its exact reward (m/s, cm/s, BL/s), the best sampled rollout, final
+    σ, invalid count, learning curve and :func:`~mubot_jax.study.analysis.analyze`'s numbers."""
+    cfg = settings.ephe_config(noa)
+    opts = settings.options()
+    path = checkpoint_path(out, noa)
+    states, curves, done, _ = load_checkpoint(path, settings, noa, len(points))
+    if done != settings.updates:
+        raise RuntimeError(f"{path} holds {done} of {settings.updates} updates; cannot finalise it")
+    stacked = group_models(settings, points)
+    R, m = settings.repeats, settings.rollouts
+    s_count = len(points) * R
+    scale = amplitude_scales(settings, points)
+    gam_mean = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.mean, cfg), scale, noa))  # (S, D)
+    gam_best = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.best_z, cfg), scale, noa))
+    # exact reward of each final mean gait; padded to the update batch size (one compiled shape)
+    pad = np.repeat(gam_mean, m, axis=0)
+    final = np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+    per_point = []
+    for c, point in enumerate(points):
+        bl = float(point.model.body_length)
+        reps = []
+        for r in range(R):
+            i = c * R + r
+            g = vector_to_gait(jnp.asarray(gam_mean[i]))
+            gait = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
+            speed = float(final[i])
+            reps.append({
+                "repeat": r,
+                "best_gait": gait_record(gam_mean[i]),
+                "final_speed_m_s": speed,
+                "final_speed_cm_s": speed * 100,
+                "final_speed_BL_s": speed / bl,
+                "best_sampled": {"gait": gait_record(gam_best[i]), "reward_m_s": float(np.asarray(states.best_reward)[i])},
+                "final_sigma": np.asarray(states.std[i]).tolist(),
+                "n_invalid": int(np.asarray(states.n_invalid)[i]),
+                "learning_curve": {k: curves[k][:, i].tolist() for k in ("mean_reward", "max_reward", "n_invalid")},
+                "analysis": analyze(point.model, gait, opts, reward=speed),
+            })
+        per_point.append(reps)
+    return per_point
+
+
+def best_repeat(reps) -> int:
+    """Index of the fastest repeat with a finite speed (0 when none has one)."""
+    speeds = np.array([rp["final_speed_m_s"] for rp in reps])
+    return int(np.nanargmax(np.where(np.isfinite(speeds), speeds, -np.inf))) if np.any(np.isfinite(speeds)) else 0
+
+
+def balancing(thrust: dict):
+    """The mechanism with the largest mean thrust (the one that balances friction), or None."""
+    others = {k: v for k, v in thrust.items() if k != "friction" and v is not None}
+    if not others:
+        return None
+    return max(others, key=lambda k: others[k])
+
+
+def speed_stats(reps) -> dict:
+    """Mean and sd of the repeats' speeds (cm/s) over those with a result (None when none has one)."""
+    speeds = np.array([rp["final_speed_m_s"] for rp in reps])
+    ok = np.isfinite(speeds)
+    return {"speed_cm_s_mean": float(np.mean(speeds[ok]) * 100) if ok.any() else None,
+            "speed_cm_s_std": float(np.std(speeds[ok]) * 100) if ok.any() else None}

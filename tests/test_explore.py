@@ -1,0 +1,210 @@
+"""`mubot-jax explore`: the grid syntax, the sweep as a preset of it, resume, per-point caps, the CLI."""
+
+import csv
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from mubot_jax.study import grid as G
+
+QUICK = dict(repeats=2, updates=2, rollouts=8, elite=4, duration=1.0, window=0.5)
+
+
+# ---- the grid syntax (no JAX needed) -------------------------------------------------------------
+
+
+def test_ranges_lists_and_labels():
+    name, v = G.parse_axis("stiffness=0.015625:0.125:15")
+    assert name == "stiffness" and len(v) == 15 and v[0] == 0.015625 and v[-1] == 0.125
+    assert np.allclose(np.diff(v), 0.125 / 16)  # steps of H/8
+    assert G.parse_axis("cd=0.5:4:4:log")[1] == pytest.approx((0.5, 1.0, 2.0, 4.0))
+    assert G.parse_axis("noa=2,4,6") == ("noa", (2, 4, 6))
+    assert G.parse_axis("hm=3,HM-4") == ("hm", ("HM-3", "HM-4"))
+    assert G.parse_axis("stiffness=h,M,0.1") == ("stiffness", ("H", "M", 0.1))
+    assert G.parse_axis("fin-ratio=1") == ("fin_ratio", (1.0,))
+    assert G.parse_axis("cap=2:2:1") == ("cap", (2.0,))
+
+
+def test_default_grid_is_the_stiffness_study_the_paper_asked_for():
+    grid = dict(G.parse_grid(G.DEFAULT_GRID_SPECS))
+    k = np.array(grid["stiffness"])
+    H = G.STIFFNESS_LABELS_NMM["H"]
+    assert len(k) >= 12 and k.min() == pytest.approx(0.25 * H) and k.max() == pytest.approx(2 * H)
+    for label, value in G.STIFFNESS_LABELS_NMM.items():  # the paper's three samples are among them
+        assert np.any(k == value), label
+    assert grid["noa"] == (2, 4, 6) and grid["hm"] == ("HM-3", "HM-4")
+    assert G.grid_size(tuple(grid.items())) == 15 * 3 * 2
+
+
+@pytest.mark.parametrize("spec, words", [
+    ("foo=1", "unknown grid parameter"),
+    ("stiffness", "NAME=VALUES"),
+    ("stiffness=", "no values"),
+    ("stiffness=0.1:0.01:3", "empty or inverted"),
+    ("stiffness=0.1:0.1:3", "empty or inverted"),
+    ("stiffness=0.1:0.2:0", "count must be"),
+    ("stiffness=0.1:0.2:x", "not an integer"),
+    ("stiffness=0.1:0.2:3:lin", "start:stop:count"),
+    ("cd=0:1:3:log", "log range needs start > 0"),
+    ("noa=2:6:3", "noa and hm take lists"),
+    ("noa=0", "integer in 1..32"),
+    ("noa=2.5", "integer in 1..32"),
+    ("hm=5", "not one of"),
+    ("cd=-1", ">= 0"),
+    ("resistance=0", "> 0"),
+    ("stiffness=nan", "finite"),
+    ("stiffness=H,0.0625", "K̂b twice"),
+    ("cd=1,1", "repeated"),
+    ("cd=1,,2", "empty value"),
+])
+def test_bad_axes_are_refused_with_one_line(spec, words):
+    with pytest.raises(ValueError, match=words) as exc:
+        G.parse_axis(spec)
+    assert "\n" not in str(exc.value)
+
+
+def test_an_axis_twice_is_refused():
+    with pytest.raises(ValueError, match="more than once"):
+        G.parse_grid(["noa=2", "noa=4"])
+
+
+# ---- the engine: the sweep is a preset of explore --------------------------------------------------
+
+
+def test_table_one_grid_gives_the_sweeps_numbers(tmp_path):
+    """Explore over (NoA 2) × (H, L) × (HM-2, HM-4) is the sweep of those cases: same models, same
+    PRNG streams, same batched updates — the checkpoints and speeds agree bit for bit."""
+    from mubot_jax.study.explore import ExploreSettings, load_points, run_explore
+    from mubot_jax.study.sweep import SweepSettings, read_case, run_sweep
+
+    sweep = SweepSettings(noa=(2,), stiffness=("H", "L"), hm=("HM-2", "HM-4"), **QUICK)
+    run_sweep(sweep, tmp_path / "sweep", progress=False, log=None)
+    ex = ExploreSettings(grid=("noa=2", "stiffness=H,L", "hm=2,4"), **QUICK)
+    run_explore(ex, tmp_path / "explore", progress=False, log=None)
+    a = np.load(tmp_path / "sweep" / "checkpoints" / "noa2.npz")
+    b = np.load(tmp_path / "explore" / "checkpoints" / "noa2.npz")
+    for k in a.files:
+        assert np.array_equal(a[k], b[k], equal_nan=True), k
+    points = {r["point"]["name"]: r for r in load_points(tmp_path / "explore")}
+    for s in ("H", "L"):
+        for h in ("HM-2", "HM-4"):
+            case = read_case(tmp_path / "sweep" / "cases" / f"noa2_{s}_{h}.json")
+            p = points[f"noa2_stiffness-{s}_hm-{h}"]
+            assert [r["final_speed_m_s"] for r in p["repeats"]] == [r["final_speed_m_s"] for r in case["repeats"]]
+            assert p["repeats"][0]["analysis"]["thrust_total_N"] == case["repeats"][0]["analysis"]["thrust_total_N"]
+
+
+def test_resume_is_bit_identical_and_rows_are_tidy(tmp_path):
+    """Interrupted after one update and rerun, a two-axis study gives the bytes of an uninterrupted
+    run; results.csv has one row per point and repeat with every parameter in its own column."""
+    from mubot_jax.study.explore import ExploreSettings, run_explore
+
+    s = ExploreSettings(grid=("noa=2", "stiffness=0.03,0.06", "cap=1.5,2.49"), **QUICK)
+    whole = run_explore(s, tmp_path / "whole", progress=False, log=None)
+    part = run_explore(s, tmp_path / "part", progress=False, log=None, stop_after_updates=1)
+    assert whole["complete"] and not part["complete"]
+    again = run_explore(s, tmp_path / "part", progress=False, log=None)
+    assert again["complete"] and again["rollouts"] == 1 * 4 * 2 * 8  # only the missing update ran
+    for f in ("results.csv", "results.json", "checkpoints/noa2.npz"):
+        assert (tmp_path / "whole" / f).read_bytes() == (tmp_path / "part" / f).read_bytes(), f
+    rows = list(csv.DictReader((tmp_path / "whole" / "results.csv").open()))
+    assert len(rows) == 4 * 2
+    assert {(r["stiffness_k_hat_Nmm_per_rad"], r["amplitude_max_V"]) for r in rows} == \
+        {(k, c) for k in ("0.03", "0.06") for c in ("1.5", "2.49")}
+    for r in rows:  # the per-point voltage cap is the bound of that point's gaits
+        cap = float(r["amplitude_max_V"])
+        amps = [float(r[f"amplitude_V_{j}"]) for j in (1, 2)]
+        assert all(0 < a < cap for a in amps)
+        assert float(r["fin_stiffness_ratio"]) == 5.0 and r["hm"] == "HM-4" and r["noa"] == "2"
+    assert sum(int(r["best_repeat"]) for r in rows) == 4  # one best repeat per point
+    # a finished folder is not recomputed
+    assert run_explore(s, tmp_path / "whole", progress=False, log=None)["rollouts"] == 0
+
+
+def test_amplitude_scale_is_ephe_with_that_cap():
+    """A per-search voltage cap is the one-cap map with the cap scaled (Eq. 15 is linear in it)."""
+    import jax
+    from mubot_jax.optimise import ephe
+
+    z = jax.random.normal(jax.random.PRNGKey(3), (3, 5, 6))
+    base = ephe.EPHEConfig(noa=3, amplitude_max=2.49)
+    scales = np.array([0.5, 1.0, 1.3])
+    got = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(z, base), scales, 3))
+    for i, s in enumerate(scales):
+        want = np.asarray(ephe.to_gait_vector(z[i], ephe.EPHEConfig(noa=3, amplitude_max=2.49 * s)))
+        np.testing.assert_allclose(got[i], want, rtol=1e-12)
+    with pytest.raises(ValueError, match="one per search"):
+        ephe.scale_amplitudes(ephe.to_gait_vector(z, base), scales[:2], 3)
+
+
+def test_streams_common_along_continuous_axes_and_table_one_codes_kept():
+    from mubot_jax.study.explore import ExploreSettings
+
+    s = ExploreSettings(grid=("noa=2", "stiffness=H,L,0.03,0.05", "hm=3,4", "cd=1,2"), **QUICK)
+    pts = {p.name: p.stream for p in s.points(2)}
+    assert len(pts) == 16
+    assert pts["noa2_stiffness-H_hm-HM-3_cd-1"] == 0 * 4 + 2 and pts["noa2_stiffness-L_hm-HM-4_cd-2"] == 2 * 4 + 3
+    # numeric stiffness: one stream per HM whatever K̂b and C_d
+    assert {pts[f"noa2_stiffness-{k}_hm-HM-3_cd-{c}"] for k in ("0.03", "0.05") for c in ("1", "2")} == {18}
+    assert {pts[f"noa2_stiffness-{k}_hm-HM-4_cd-{c}"] for k in ("0.03", "0.05") for c in ("1", "2")} == {19}
+    model = {p.name: p.model for p in s.points(2)}["noa2_stiffness-0.05_hm-HM-3_cd-2"]
+    assert float(model.cd) == 2.0 and float(model.cp) == 0.5 and float(model.joint_stiffness) == pytest.approx(0.05e-3 * 16)
+
+
+# ---- the command line --------------------------------------------------------------------------
+
+
+@pytest.mark.parametrize("args, words, before_jax", [
+    (["--grid", "foo=1"], "unknown grid parameter", True),
+    (["--grid", "stiffness=0.2:0.1:4"], "inverted", True),
+    (["--grid", "noa=2", "--preset", "sweep"], "give one", False),
+    (["--grid", "noa=2", "--grid", "noa=4"], "more than once", False),
+    (["--grid", "stiffness=0.01:0.2:1000", "--grid", "cd=0.1:5:1000"], "refused", False),
+])
+def test_cli_refuses_bad_grids_with_one_line(args, words, before_jax, tmp_path):
+    """Exit 2, one line, nothing written; a bad axis is refused while parsing, before JAX loads."""
+    check = "assert 'jax' not in sys.modules, 'JAX loaded before the grid was checked'\n" if before_jax else ""
+    code = ("import sys\nfrom mubot_jax.cli import main\ntry:\n    rc = main(sys.argv[1:])\n"
+            "except SystemExit as e:\n    rc = e.code\n" + check + "sys.exit(rc)")
+    p = subprocess.run([sys.executable, "-c", code, "explore", *args, "--out", str(tmp_path / "x")],
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode == 2, p.stderr
+    lines = p.stderr.strip().splitlines()
+    assert len(lines) == 1 and words in lines[0], p.stderr
+    assert not (tmp_path / "x").exists()
+
+
+def test_cli_quick_writes_results_figures_and_summary(tmp_path):
+    from mubot_jax.cli import main
+
+    out = tmp_path / "q"
+    assert main(["explore", "--quick", "--no-progress", "--out", str(out)]) == 0
+    for f in ("results.csv", "results.json", "summary.md", "figures/explore_lines.png", "settings.json"):
+        assert (out / f).is_file(), f
+    index = json.loads((out / "results.json").read_text())
+    assert len(index["points"]) == 3 and all(math.isfinite(p["speed_cm_s"]) for p in index["points"])
+    text = (out / "summary.md").read_text()
+    assert "Fastest point" in text and text.count("| noa2_") == 3
+
+
+def test_line_figure_marks_the_papers_samples():
+    """The figure of a dense stiffness axis draws the paper's L, M, H as dotted lines."""
+    from mubot_jax.study.explore_figures import lines_figure
+
+    def record(k, v):
+        rep = {"final_speed_cm_s": v, "final_speed_BL_s": v / 20, "analysis": {"waves_per_segment": 0.2}}
+        return {"point": {"name": f"k{k}", "noa": 4, "hm": "HM-4", "k_hat_nmm": k, "stiffness": k},
+                "summary": {"speed_cm_s": v, "speed_BL_s": v / 20, "waves_per_segment": 0.2,
+                            "thrust_total_N": {"added_mass": 0.0, "pressure": 1e-3, "friction": -1e-3, "drag": 0.0}},
+                "repeats": [rep, rep]}
+
+    ks = [0.02, 0.04, 0.06, 0.08]
+    fig = lines_figure([record(k, 5 + k) for k in ks], (("noa", (4,)), ("stiffness", tuple(ks))))
+    ax = fig.axes[0]
+    vlines = sorted(line.get_xdata()[0] for line in ax.get_lines() if line.get_linestyle() == ":")
+    assert vlines == pytest.approx(sorted(v for v in G.STIFFNESS_LABELS_NMM.values() if 0.02 <= v <= 0.08))
+    assert sorted(t.get_text() for t in ax.texts) == ["H", "L", "M"]
