@@ -317,6 +317,15 @@ def optimise(settings, out, groups: dict, *, progress=True, stop_after_updates=N
     return n_roll, False, time.perf_counter() - t0
 
 
+#: the efficiency numbers of each optimised gait (study.analysis; docs/model.md, Efficiency) in the
+#: case and point summaries, and their results.csv columns (column → analysis key, factor to the column's unit)
+EFFICIENCY_KEYS = ("electrical_power_W", "energy_per_metre_J_m", "cost_of_transport", "mechanical_efficiency")
+EFFICIENCY_COLUMNS = {"electrical_power_mW": ("electrical_power_W", 1e3),
+                      "energy_per_metre_J_m": ("energy_per_metre_J_m", 1.0),
+                      "cost_of_transport": ("cost_of_transport", 1.0),
+                      "mechanical_efficiency": ("mechanical_efficiency", 1.0)}
+
+
 # ---- finalisation: each repeat's final gait, exact reward and analysis ---------------------------
 
 

@@ -47,14 +47,14 @@ from ..physics.rollout import SimOptions
 from . import engine
 from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, format_value, grid_size, parse_grid
 from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
-from .protocol import (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, HYDRO_PRESETS, PRESSURE_PLANES,
-                       STIFFNESS_ORDER, STIFFNESS_PRESETS_NMM, make_model, normalized_stiffness_nmm,
+from .protocol import (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, PRESSURE_PLANES,
+                       STIFFNESS_ORDER, STIFFNESS_PRESETS_NMM, make_model,
                        parse_stiffness_scale, static_joint_amplitude_rad)
 
 FORMAT = "mubot-jax explore 1"
 FINISHED_FILE = "finished.json"
 #: bump when the records or the analysis change, so finished folders are re-analysed once
-ANALYSIS_VERSION = 1
+ANALYSIS_VERSION = 2  # 2: efficiency
 #: stream code of points with a numeric stiffness: 16 + the HM's index (after Table I's 12 codes)
 _CRN_BASE = 16
 
@@ -212,11 +212,6 @@ def _k_hat(values) -> float:
 
 # ---- records -------------------------------------------------------------------------------------
 
-#: the efficiency numbers of the analysis, when it has them (column → analysis key, factor)
-EFFICIENCY_COLUMNS = {"electrical_power_mW": ("electrical_power_W", 1e3),
-                      "energy_per_metre_J_m": ("energy_per_metre_J_m", 1.0),
-                      "cost_of_transport": ("cost_of_transport", 1.0),
-                      "mechanical_efficiency": ("mechanical_efficiency", 1.0)}
 
 
 def _nan(x):
@@ -249,7 +244,7 @@ def _point_record(values, point, reps, settings):
         "waves_per_segment": ab.get("waves_per_segment"),
         "thrust_total_N": ab.get("thrust_total_N"),
         "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
-        **{key: ab.get(key) for key, _ in EFFICIENCY_COLUMNS.values()},
+        **{key: ab.get(key) for key, _ in engine.EFFICIENCY_COLUMNS.values()},
     }
     return {"point": {"name": point.name, **params}, "summary": summary, "repeats": reps}
 
@@ -275,7 +270,7 @@ def _rows(record, max_noa):
             "wavelength_cm": _nan(a.get("wavelength_m")) * 100,
             "waves_per_segment": a.get("waves_per_segment"),
             **{f"thrust_{k}_mN": v * 1e3 for k, v in (a.get("thrust_total_N") or {}).items()},
-            **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in EFFICIENCY_COLUMNS.items()},
+            **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in engine.EFFICIENCY_COLUMNS.items()},
             "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
         })
         rows.append(row)

@@ -4,8 +4,8 @@ What is drawn follows the grid.  NoA and HM are categorical (a colour per NoA, a
 HM); the other axes with more than one value are continuous (stiffness on its K̂b value):
 
 * one continuous axis — ``explore_lines.png``: speed (cm/s, BL/s), wavelength (waves/segment), the
-  thrust of each mechanism and, where the analysis has them, energy per metre and mechanical
-  efficiency against it; mean over the repeats with ±1 sd bars, the best repeat as a line;
+  share of the friction resistance balanced by pressure, drag and added mass (the thrust split)
+  and, where the analysis has them, energy per metre and mechanical efficiency against it; mean over the repeats with ±1 sd bars, the best repeat as a line;
 * two continuous axes — ``explore_heatmap.png``: the best speed over the plane, one panel per
   NoA × HM, the grid optimum starred;
 * more — the lines along the first, one line per combination of the others;
@@ -24,7 +24,6 @@ import numpy as np
 from .grid import PARAMETERS, STIFFNESS_LABELS_NMM
 from .io import ensure_folder, save_figure
 from .style import HM_COLOURS, MECHANISM_COLOURS, mechanism_label
-from ..physics.diagnostics import MECHANISMS
 
 NOA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
 HM_STYLES = {"HM-1": ":", "HM-2": "-.", "HM-3": "--", "HM-4": "-"}
@@ -91,11 +90,23 @@ def _groups(records, grid, along):
     return {k: sorted(v, key=lambda r: _x(r, along)) for k, v in lines.items()}
 
 
+#: the mechanisms of the thrust-split panels
+SPLIT = ("pressure", "drag", "added_mass")
+
+
+def _share(record, mech) -> float:
+    """Mean thrust of ``mech`` over the friction's mean resistance (best repeat); NaN if unknown."""
+    t = record["summary"].get("thrust_total_N") or {}
+    if mech not in t or not t.get("friction"):
+        return float("nan")
+    return t[mech] / -t["friction"]
+
+
 def lines_figure(records, grid):
     """Each quantity against the (first) continuous axis, a line per NoA × HM (× other values)."""
     along = continuous_axes(grid)[0]
     panels = _panels(records)
-    n = len(panels) + 1  # + the thrust split
+    n = len(panels) + len(SPLIT)  # + the thrust split
     ncols = 3
     nrows = -(-n // ncols)
     fig, axes = _figure(nrows, ncols, (4.2 * ncols, 3.2 * nrows))
@@ -120,20 +131,19 @@ def lines_figure(records, grid):
         ax.set_xlabel(AXIS_LABELS.get(along, along))
         _mark_paper(ax, along, [_x(r, along) for r in records])
     axes.flat[0].legend(fontsize=7, title="best repeat (line), mean ± sd (bars)", title_fontsize=7)
-    # the thrust split: each mechanism's mean thrust, summed over the links, for every line
-    ax = axes.flat[len(panels)]
-    for (noa, hm, other), recs in lines.items():
-        xs = [_x(r, along) for r in recs]
-        for mech in MECHANISMS:
-            ys = [np.nan if not r["summary"].get("thrust_total_N") else r["summary"]["thrust_total_N"][mech] * 1e3
-                  for r in recs]
-            ax.plot(xs, ys, color=MECHANISM_COLOURS[mech], ls=HM_STYLES.get(hm, "-"), lw=1,
-                    label=mechanism_label(mech) if (noa, hm, other) == next(iter(lines)) else None)
-    ax.axhline(0, color="k", lw=0.5)
-    ax.set_title("thrust split: mean thrust per mechanism, mN\n(every line; style = HM)", fontsize=9)
-    ax.set_xlabel(AXIS_LABELS.get(along, along))
-    ax.legend(fontsize=7)
-    _mark_paper(ax, along, [_x(r, along) for r in records])
+    # the thrust split: the share of the friction resistance each mechanism balances (in periodic
+    # swimming the mean thrusts cancel the friction, so the shares add up to ≈ 1)
+    for mech, ax in zip(SPLIT, list(axes.flat)[len(panels):]):
+        for (noa, hm, other), recs in lines.items():
+            xs = [_x(r, along) for r in recs]
+            ys = [_share(r, mech) for r in recs]
+            ax.plot(xs, ys, color=NOA_COLOURS[noas.index(noa) % len(NOA_COLOURS)], ls=HM_STYLES.get(hm, "-"),
+                    marker="o", ms=3)
+        ax.axhline(0, color="k", lw=0.5)
+        ax.set_title(f"share of friction balanced by {mechanism_label(mech)}", fontsize=9,
+                     color=MECHANISM_COLOURS[mech])
+        ax.set_xlabel(AXIS_LABELS.get(along, along))
+        _mark_paper(ax, along, [_x(r, along) for r in records])
     for ax in list(axes.flat)[n:]:
         ax.set_visible(False)
     return fig

@@ -34,7 +34,7 @@ from ..optimise.gait_space import check_seed
 from ..physics.integrate import check_resolution
 from ..physics.rollout import SimOptions
 from . import engine
-from .engine import settings_hash
+from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS, settings_hash
 from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
 from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
                        HM_ORDER, HYDRO_PRESETS,
@@ -207,6 +207,8 @@ def _finalize_group(settings, out, noa):
             "tail_torque_rms_Nm": ab.get("tail_torque_rms_Nm"),
             "drag_thrust_per_link_N": ab.get("drag_thrust_per_link_N"),
             "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
+            # efficiency of the best repeat's gait (docs/model.md, Efficiency)
+            **{k: ab.get(k) for k in EFFICIENCY_KEYS},
         }
         ca, cp = HYDRO_PRESETS[h]
         static_joint = static_joint_amplitude_rad(model, settings.amplitude_max)  # the regime parameter
@@ -243,8 +245,10 @@ def _finalize_group(settings, out, noa):
                 # columns added after format 1's first folders: at the end, so the old ones keep their places
                 "wavelength_midline_cm": (a.get("wavelength_midline_m") or float("nan")) * 100,
                 "static_joint_amplitude_rad": static_joint,
+                **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in EFFICIENCY_COLUMNS.items()},
             })
     return rows
+
 
 
 #: mechanisms whose force on the fin has no moment about the fin joint: Eq. 5's boundary pressure
@@ -326,7 +330,7 @@ def cases_without_result(out, settings: "SweepSettings") -> list:
 FINISHED_FILE = "finished.json"
 #: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change, so that finished
 #: folders are re-analysed once by the new code instead of being served stale
-ANALYSIS_VERSION = 3  # 3: results.csv with one column per actuator, no always-zero torques
+ANALYSIS_VERSION = 4  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency
 
 
 def _finished_record(settings: SweepSettings) -> dict:
