@@ -18,7 +18,8 @@ All of them compose with ``jax.jit``, ``jax.vmap`` and ``jax.grad``; the gradien
 
     grad = jit(jax.grad(lambda e: reward(model, Gait(e, gait.phase, gait.frequency), SimOptions())))
 
-Gradients: :mod:`mubot_jax.physics.gradients`; optimisers: :mod:`mubot_jax.optimise`; the
+Gradients: :mod:`mubot_jax.physics.gradients`; optimisers: :mod:`mubot_jax.optimise` (gradient
+co-design of gait and design: :func:`optimize_codesign`, :mod:`mubot_jax.optimise.codesign`); the
 paper's study (sweep, report, calibration, animation): :mod:`mubot_jax.study`.
 """
 
@@ -35,6 +36,7 @@ _EXPORTS = {
     "gait_to_vector": ".physics.gait", "make_gait": ".physics.gait", "travelling_wave_gait": ".physics.gait",
     "vector_to_gait": ".physics.gait", "voltages": ".physics.gait",
     "Model": ".physics.model", "stack_models": ".physics.model",
+    "optimize_codesign": ".optimise.codesign",
     "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
     "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",
     "simulate": ".physics.rollout",

@@ -142,6 +142,14 @@ def _stop_line(command: str, what: str) -> str:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # a command's checks across its flags (set_defaults(check_args=…)), still before JAX loads
+    check = getattr(args, "check_args", None)
+    if check is not None:
+        try:
+            check(args)
+        except (UsageError, ValueError) as exc:
+            print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
+            return 2
     use_all_host_cores()  # before a command initialises a JAX backend
     quiet_xla_logs()
     import jax

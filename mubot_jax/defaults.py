@@ -46,6 +46,66 @@ OPTIMIZERS = ("adam", "sgd", "lion", "adamw", "rmsprop", "adabelief")  #: optax 
 DEFAULT_STEPS = 100  #: gradient steps of optimise.gradient_ascent.optimize_gait
 GRAD_RESTARTS = 4  #: restarts (vmapped together) of optimise.gradient_ascent.optimize_gait
 DEFAULT_LEARNING_RATE = 0.05  #: in EPHE's unbounded space (logits, cycles); docs/gradients.md
+# ---- stiffness–gait co-design (optimise.codesign; docs/codesign.md) ------------------------------
+#: the design fields gradient co-design may move, with the unit of their bounds (SI, as on the Model;
+#: aspect_ratio is AR = l/h, moved through segment_length = AR·h at fixed depth h)
+DESIGN_FIELDS = ("joint_stiffness", "fin_stiffness_ratio", "aspect_ratio", "fin_length")
+DESIGN_UNITS = {"joint_stiffness": "N·m/rad (K̃b)", "fin_stiffness_ratio": "— (Γ, Eq. 12)",
+                "aspect_ratio": "— (AR = l/h)", "fin_length": "m"}
+#: default bounds (lo, hi), all > 0: K̃b 0.25–4 N·mm/rad (K̂b 1/64–1/4 N·mm/rad at AR 2, around
+#: Table I's 1/32–1/16), Γ 1–10 around the paper's 5, AR 1–4 around the paper's 2, fin 1–6 cm around 3 cm
+DEFAULT_DESIGN_BOUNDS = {"joint_stiffness": (2.5e-4, 4.0e-3), "fin_stiffness_ratio": (1.0, 10.0),
+                         "aspect_ratio": (1.0, 4.0), "fin_length": (0.01, 0.06)}
+DEFAULT_CODESIGN = ("joint_stiffness", "fin_stiffness_ratio")  #: co-designed when none are named
+
+
+def parse_design_bound(text) -> tuple:
+    """``"name=lo:hi"`` → ``(name, lo, hi)`` with 0 < lo < hi finite and ``name`` in
+    :data:`DESIGN_FIELDS`; ``ValueError`` with one line saying what is wrong (the CLI checks
+    ``--design-bounds`` with it before JAX loads, the API checks its ``bounds`` the same way)."""
+    name, sep, rest = str(text).partition("=")
+    name = name.strip()
+    if not sep or ":" not in rest:
+        raise ValueError(f"expected name=lo:hi, e.g. joint_stiffness=0.00025:0.002, got {text!r}")
+    check_design_names((name,))
+    lo_text, _, hi_text = rest.partition(":")
+    try:
+        lo, hi = float(lo_text), float(hi_text)
+    except ValueError:
+        raise ValueError(f"{name}: bounds must be two numbers lo:hi, got {rest!r}") from None
+    return (name, *check_design_interval(name, lo, hi))
+
+
+def check_design_names(names) -> tuple:
+    """The names as a tuple, each in :data:`DESIGN_FIELDS` and none twice; ``ValueError`` otherwise."""
+    names = tuple(str(n).strip() for n in names)
+    for n in names:
+        if n not in DESIGN_FIELDS:
+            raise ValueError(f"unknown design field {n!r}; choose from {', '.join(DESIGN_FIELDS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"a design field is named twice: {', '.join(names)}")
+    if not names:
+        raise ValueError(f"name at least one design field of {', '.join(DESIGN_FIELDS)}")
+    return names
+
+
+def check_design_interval(name: str, lo, hi) -> tuple:
+    """``(lo, hi)`` as floats, or ``ValueError``: both finite, lo > 0 (the map is logarithmic) and
+    lo < hi (an empty or inverted interval leaves nothing to design)."""
+    import math
+
+    if isinstance(lo, bool) or isinstance(hi, bool):
+        raise ValueError(f"{name}: bounds must be numbers, got {lo!r}:{hi!r}")
+    lo, hi = float(lo), float(hi)
+    if not (math.isfinite(lo) and math.isfinite(hi)):
+        raise ValueError(f"{name}: bounds must be finite, got {lo:g}:{hi:g}")
+    if lo <= 0:
+        raise ValueError(f"{name}: the lower bound must be > 0 (the design map is logarithmic), got {lo:g}")
+    if not lo < hi:
+        raise ValueError(f"{name}: the interval {lo:g}:{hi:g} is {'empty' if lo == hi else 'inverted'}; give lo < hi")
+    return lo, hi
+
+
 #: seeds that give distinct PRNG streams: jax.random.PRNGKey keeps 32 bits of its seed when 64-bit
 #: mode is off (the float32 fast path), so 2**32 would repeat seed 0 and -1 seed 2**32 - 1
 SEED_MAX = 2**32 - 1

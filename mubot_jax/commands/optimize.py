@@ -6,13 +6,19 @@ Example::
     mubot-jax optimize --method grad --noa 4 --stiffness H --hm 3 --steps 100 --restarts 4 \\
         --seed 0 --out best.json
     mubot-jax optimize --method ephe --noa 4 --stiffness H --hm 3 --steps 40 --out best.json
+    mubot-jax optimize --codesign joint_stiffness,fin_stiffness_ratio \\
+        --design-bounds joint_stiffness=0.00025:0.002 --design-bounds fin_stiffness_ratio=1:8 \\
+        --noa 4 --hm 4 --steps 60 --restarts 8 --out codesign.json
 
 ``--steps`` is the number of EPHE updates (M = --rollouts rollouts each) or of gradient steps
-(each evaluates the reward and gradient of every restart).  See docs/gradients.md.
+(each evaluates the reward and gradient of every restart).  See docs/gradients.md.  ``--codesign``
+moves design fields of the robot with the gait, each restart its own design (gradient ascent only;
+docs/codesign.md).
 """
 
 from __future__ import annotations
 
+import argparse
 import math
 import sys
 
@@ -48,13 +54,59 @@ def register(subparsers) -> None:
     g.add_argument("--checkpoint", choices=("adjoint", "chunks", "none"), default="adjoint",
                    help="how reverse mode runs: adjoint (batched discrete adjoint, stores the states; default), "
                         "chunks (√N checkpointing) or none (stores every step)")
+    c = p.add_argument_group("stiffness–gait co-design (gradient ascent; docs/codesign.md)")
+    units = "; ".join(f"{n} {d.DESIGN_UNITS[n]}, default {lo:g}:{hi:g}" for n, (lo, hi) in d.DEFAULT_DESIGN_BOUNDS.items())
+    c.add_argument("--codesign", type=_codesign_type, default=None, metavar="FIELD[,FIELD…]",
+                   help=f"co-design these fields with the gait, each restart its own design: a comma list of "
+                        f"{', '.join(d.DESIGN_FIELDS)} (default off; K̃b is held when AR moves)")
+    c.add_argument("--design-bounds", type=_bound_type, action="append", default=None, metavar="FIELD=LO:HI",
+                   help=f"bounds of a co-designed field, 0 < LO < HI, repeatable ({units})")
+    c.add_argument("--design-lr", type=float, default=None,
+                   help="learning rate of the design's unbounded coordinates (default: --lr)")
     e = p.add_argument_group("EPHE (--method ephe)")
     e.add_argument("--rollouts", type=flags.positive_int_type, default=d.DEFAULT_ROLLOUTS,
                    help=f"rollouts per update M (default {d.DEFAULT_ROLLOUTS})")
     e.add_argument("--elite", type=flags.positive_int_type, default=None, help="best rollouts used K, 1..M (default M/2)")
     p.add_argument("--out", default=None, metavar="BEST.json", type=flags.path_type,
                    help="write the best gait and the curve here")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check_args=check_args)
+
+
+def _codesign_type(text):
+    from .. import defaults as d
+
+    try:
+        return d.check_design_names(n for n in text.split(",") if n.strip())
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def _bound_type(text):
+    from .. import defaults as d
+
+    try:
+        return d.parse_design_bound(text)
+    except ValueError as exc:
+        raise argparse.ArgumentTypeError(str(exc)) from None
+
+
+def check_args(args) -> None:
+    """Checks across flags, run by the CLI after parsing and before JAX loads (one line, exit 2)."""
+    if args.codesign is None:
+        if args.design_bounds or args.design_lr is not None:
+            raise UsageError("--design-bounds and --design-lr need --codesign FIELD[,FIELD…]")
+        return
+    if args.method != "grad":
+        raise UsageError("--codesign runs gradient ascent; drop --method ephe")
+    named = [b[0] for b in args.design_bounds or ()]
+    twice = sorted({n for n in named if named.count(n) > 1})
+    if twice:
+        raise UsageError(f"--design-bounds gives {', '.join(twice)} twice")
+    extra = [n for n in named if n not in args.codesign]
+    if extra:
+        raise UsageError(f"--design-bounds {', '.join(extra)}: not co-designed (--codesign {','.join(args.codesign)})")
+    if args.design_lr is not None and not (math.isfinite(args.design_lr) and args.design_lr > 0):
+        raise UsageError(f"--design-lr must be a finite number > 0, got {args.design_lr!r}")
 
 
 def _check_work(args) -> None:
@@ -98,11 +150,14 @@ def run(args) -> int:
     key = jax.random.PRNGKey(args.seed)
     bl = float(model.body_length)
     hm = labels["hm"] or "custom"
-    print(f"optimize: method {args.method}, NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, "
+    method = "codesign" if args.codesign is not None else args.method
+    print(f"optimize: method {method}, NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, "
           f"{args.duration:g} s swims (reward on the last {args.window:g} s), seed {args.seed}")
     sys.stdout.flush()
 
     bounds = flags.bounds_from_args(args)
+    if args.codesign is not None:
+        return _run_codesign(args, model, labels, options, key, bounds)
     if args.method == "ephe":
         steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
         restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
@@ -147,6 +202,64 @@ def run(args) -> int:
         }
         from ..study.io import atomic_write_json
 
+        atomic_write_json(args.out, doc)
+        print(f"wrote {args.out}")
+    if not math.isfinite(best):
+        print("mubot-jax optimize: error: no finite reward was found", file=sys.stderr)
+        return 1
+    return 0
+
+
+def _run_codesign(args, model, labels, options, key, bounds) -> int:
+    from ..optimise import codesign as cd, ephe
+    from ..physics.adjoint import reverse_mode
+    from ..physics.gait import gait_to_dict
+
+    steps = cd.DEFAULT_STEPS if args.steps is None else args.steps
+    restarts = cd.DEFAULT_RESTARTS if args.restarts is None else args.restarts
+    config = ephe.EPHEConfig(noa=model.noa, **bounds)
+    space = cd.design_space(args.codesign, {n: (lo, hi) for n, lo, hi in args.design_bounds or ()})
+    for n, (lo, hi) in space.bounds().items():
+        print(f"co-design {n} in [{lo:g}, {hi:g}] {cd.DESIGN_UNITS[n]}")
+
+    def cb(s, v, best):
+        vals = " ".join(f"{100 * float(x):7.3f}" for x in v)
+        print(f"step {s:4d}  swims {(s + 1) * restarts:6d}  rewards [{vals}] cm/s  best {100 * best:8.3f} cm/s",
+              flush=True)
+
+    res = cd.optimize_codesign(model, options, key, design=space.names, bounds=space.bounds(), restarts=restarts,
+                               steps=steps, optimizer=args.optimizer, learning_rate=args.lr,
+                               design_learning_rate=args.design_lr, clip=args.clip, config=config,
+                               reverse=reverse_mode(args.checkpoint), callback=cb)
+    best, bl = res.best_reward, float(res.best_model.body_length)
+    print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s (restart {res.best_restart}, step {res.best_step}; "
+          f"{res.n_swims} swims simulated, each a forward swim and its adjoint)")
+    print("best design: " + ", ".join(f"{n} {res.best_design[n]:.4g}" for n in space.names)
+          + f" (K̂b {float(res.best_model.normalized_stiffness_nmm):.4g} N·mm/rad)")
+    gd = gait_to_dict(res.best_gait)
+    print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
+          f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase_cycles'])}] cycles")
+    if args.out is not None:
+        from ..study.io import atomic_write_json
+
+        doc = {
+            "method": "codesign", "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
+            "ca": float(model.ca), "cp": float(model.cp), "cf": float(model.cf), "cd": float(model.cd),
+            "resistance": float(model.resistance), "amplitude_max": config.amplitude_max,
+            "frequency_band": [config.frequency_min, config.frequency_max], "seed": args.seed,
+            "restarts": restarts, "steps": steps, "duration": args.duration, "window": args.window, "dt": args.dt,
+            "optimizer": args.optimizer.lower(), "learning_rate": args.lr,
+            "design_learning_rate": args.lr if args.design_lr is None else args.design_lr, "clip": args.clip,
+            "checkpoint": args.checkpoint,
+            "codesign": list(space.names), "design_units": {n: cd.DESIGN_UNITS[n] for n in cd.DESIGN_FIELDS},
+            "design_bounds": {n: list(b) for n, b in space.bounds().items()},
+            "design": res.best_design, "normalized_stiffness_nmm": float(res.best_model.normalized_stiffness_nmm),
+            "ar": res.best_design["aspect_ratio"], "best_reward_m_s": best, "best_reward_bl_s": best / bl,
+            "best_restart": res.best_restart, "best_step": res.best_step, "gait": gd,
+            "best_curve_m_s": res.best_curve, "curves_m_s": res.curves,
+            "design_curves": {n: res.design_curves[:, :, i] for i, n in enumerate(space.names)},
+            "n_swims": res.n_swims, "n_nan_gradients": res.n_nan, "wall_s": res.wall,
+        }
         atomic_write_json(args.out, doc)
         print(f"wrote {args.out}")
     if not math.isfinite(best):
