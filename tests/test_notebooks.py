@@ -22,7 +22,7 @@ pytest.importorskip("ipykernel")
 from jupyter_client.manager import AsyncKernelManager  # noqa: E402  (installed with nbclient)
 
 NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
-NAMES = ("quickstart.ipynb", "ca_cp_sensitivity.ipynb", "differentiable_gaits.ipynb")
+NAMES = ("quickstart.ipynb", "ca_cp_sensitivity.ipynb", "differentiable_gaits.ipynb", "codesign.ipynb")
 CELL_TIMEOUT_S = 600
 
 
