@@ -1,11 +1,15 @@
 """Gradient co-design of (K̃b, Γ) with the gait vs the best point of an EPHE-optimised grid over the
 same two fields, on one case (default NoA 4, HM-4, the paper's 6 s swims, reward on the last 2 s).
 
-    # the grid, by the explore engine (K̂b N·mm/rad × Γ; 3 repeats × 40 updates × 50 rollouts a point)
-    mubot-jax explore --grid stiffness=0.0156:0.125:6 --grid fin_ratio=1:8:4 --noa 4 --hm HM-4 --out /tmp/grid
+    # the grid, by the explore engine (K̂b N·mm/rad × Γ, geometric; 3 repeats × 40 updates × 50
+    # rollouts a point, the paper's EPHE protocol)
+    mubot-jax explore --grid noa=4 --grid hm=HM-4 --grid stiffness=0.015625:0.125:6:log \\
+        --grid fin_ratio=1:8:4:log --out /tmp/grid
     # co-design over the same box, compared with that grid's results.csv; figure to a path
     python benchmarks/codesign_vs_grid.py --grid-csv /tmp/grid/results.csv --grid-wall 600 \\
-        --figure docs/codesign.png
+        --steps 100 --figure docs/codesign.png
+    # or let the script run the grid through the explore API first
+    python benchmarks/codesign_vs_grid.py --run-grid /tmp/grid --figure /tmp/codesign.png
 
 Co-design: :func:`mubot_jax.optimise.codesign.optimize_codesign` on ``joint_stiffness`` (K̃b, bounds =
 the grid's K̂b range × AR⁴/10³, Eq. 13 at the case's AR) and ``fin_stiffness_ratio`` (Γ, the grid's
@@ -18,8 +22,9 @@ Simulation counts, both honest:
   and the forward-equivalent count ``ratio`` × n_swims, with ``ratio`` = (one co-design evaluation
   of the restart batch) ÷ (the same batch's forward swims), timed here before the run like
   ``benchmarks/grad_cost.py`` (interleaved, fastest of ``--ratio-repeats``);
-* grid: points × repeats × updates × rollouts swims (from the CSV's rows when it says how many
-  updates/rollouts each had, else from ``--updates``/``--rollouts``).
+* grid: points × repeats × (updates × rollouts + 1) swims: every EPHE rollout, plus the exact swim
+  of each repeat's final mean gait, whose reward is the row's ``speed_cm_s`` (updates and rollouts
+  from the ``settings.json`` explore writes beside ``results.csv``, else ``--updates``/``--rollouts``).
 
 The requirement checked: co-design's best speed ≥ the grid's best speed, with ≤ 1/10 of the grid's
 simulations (forward-equivalent).  The grid's best is reported two ways: its fastest single row
@@ -50,10 +55,11 @@ from _machine import banner  # noqa: E402
 #: how the explore engine's results.csv may name its columns (first match wins); the script reads
 #: only these, so an extra column never breaks it
 COLUMNS = {
-    "stiffness": ("stiffness", "stiffness_nmm", "kb_hat_nmm", "normalized_stiffness_nmm"),
-    "fin_ratio": ("fin_ratio", "fin_stiffness_ratio", "gamma"),
-    "speed": ("speed_cm_s", "best_speed_cm_s"),
-    "repeat": ("repeat", "seed"),
+    "stiffness": ("stiffness_k_hat_Nmm_per_rad", "stiffness"),
+    "fin_ratio": ("fin_stiffness_ratio", "fin_ratio"),
+    "speed": ("speed_cm_s",),
+    "sampled": ("best_sampled_cm_s",),
+    "repeat": ("repeat",),
     "updates": ("updates",),
     "rollouts": ("rollouts",),
 }
@@ -72,9 +78,18 @@ def _column(header, key):
 
 
 def read_grid(path, updates, rollouts):
-    """The grid's rows as dicts (stiffness K̂b N·mm/rad, fin_ratio, speed cm/s, repeat) and its
-    simulation count.  Rows with an empty or non-finite speed count their simulations but not as
-    optima (a diverged search is a search that ran)."""
+    """The grid's rows as dicts (stiffness K̂b N·mm/rad, fin_ratio, speed cm/s — the exact reward
+    of the repeat's final EPHE mean gait, the paper's protocol —, best sampled rollout cm/s,
+    repeat) and its simulation count: updates × rollouts per row, plus the one exact swim of its
+    final gait.  ``updates``/``rollouts`` come from the ``settings.json`` that ``mubot-jax explore``
+    writes next to ``results.csv`` when it is there (else from the arguments).  Rows with an empty
+    or non-finite speed count their simulations but not as optima (a diverged search still ran)."""
+    settings = os.path.join(os.path.dirname(os.path.abspath(path)), "settings.json")
+    if os.path.isfile(settings):
+        with open(settings) as f:
+            st = json.load(f)
+        st = st.get("settings", st)  # explore nests its settings under "settings" (beside a hash)
+        updates, rollouts = int(st.get("updates", updates)), int(st.get("rollouts", rollouts))
     with open(path, newline="") as f:
         reader = csv.DictReader(f)
         header = reader.fieldnames or []
@@ -86,11 +101,13 @@ def read_grid(path, updates, rollouts):
         for r in reader:
             u = int(float(r[cols["updates"]])) if cols["updates"] and r[cols["updates"]] else updates
             m = int(float(r[cols["rollouts"]])) if cols["rollouts"] and r[cols["rollouts"]] else rollouts
-            sims += u * m
-            speed = float(r[cols["speed"]]) if r[cols["speed"]] not in ("", None) else math.nan
+            sims += u * m + 1
+            num = lambda key: (float(r[cols[key]]) if cols[key] and r[cols[key]] not in ("", None)  # noqa: E731
+                               else math.nan)
             rows.append({"stiffness": float(r[cols["stiffness"]]), "fin_ratio": float(r[cols["fin_ratio"]]),
-                         "speed": speed, "repeat": r[cols["repeat"]] if cols["repeat"] else ""})
-    return rows, sims
+                         "speed": num("speed"), "sampled": num("sampled"),
+                         "repeat": r[cols["repeat"]] if cols["repeat"] else ""})
+    return rows, sims, updates, rollouts
 
 
 def grid_optima(rows):
@@ -157,19 +174,30 @@ def figure(path, res, ratio, grid, model, box):
         fig.colorbar(im, ax=bx, label="grid: mean EPHE speed over repeats (cm/s)")
     khat = res.design_curves[:, :, res.names.index("joint_stiffness")] * 1e3 / ar4
     gamma = res.design_curves[:, :, res.names.index("fin_stiffness_ratio")]
+    ink = "w" if grid is not None else "k"  # paths on the heat map, or on white without a grid
     for i in range(r):
-        bx.plot(khat[:, i], gamma[:, i], "w-", lw=0.8)
-        bx.plot(khat[0, i], gamma[0, i], "wo", ms=3)
-        bx.plot(khat[-1, i], gamma[-1, i], "r*", ms=6)
+        bx.plot(khat[:, i], gamma[:, i], "-", color=ink, lw=0.8)
+        bx.plot(khat[0, i], gamma[0, i], "o", color=ink, ms=3)
+        bx.plot(khat[-1, i], gamma[-1, i], "r*", ms=7)
     (k0, k1), (g0, g1) = box
-    bx.plot([k0, k1, k1, k0, k0], [g0, g0, g1, g1, g0], "w--", lw=0.8)
+    bx.plot([k0, k1, k1, k0, k0], [g0, g0, g1, g1, g0], "--", color=ink, lw=0.8)
+    if grid is not None:
+        b = grid["best_row"]
+        bx.plot(b["stiffness"], b["fin_ratio"], "s", mfc="none", mec="C3", ms=10, mew=1.5)
+    from matplotlib.ticker import FixedLocator, NullLocator
+
     bx.set_xscale("log")
     bx.set_yscale("log")
+    for axis, (lo, hi) in ((bx.xaxis, (k0, k1)), (bx.yaxis, (g0, g1))):
+        ticks = np.geomspace(lo, hi, 4)
+        axis.set_major_locator(FixedLocator(ticks))
+        axis.set_minor_locator(NullLocator())
+        axis.set_ticklabels([f"{t:.3g}" for t in ticks])
     bx.set_xlabel("K̂b (N·mm/rad; K̃b = K̂b·AR⁴/10³)")
     bx.set_ylabel("Γ (fin / body joint stiffness)")
-    bx.set_title("co-design paths (o start, * end)", fontsize=9)
+    bx.set_title("co-design paths (o start, * end; square: the grid's fastest row)", fontsize=9)
     fig.tight_layout()
-    save_figure(fig, path)
+    save_figure(fig, path, dpi=90)  # small enough to keep in docs/
 
 
 def _edges(values):
@@ -204,8 +232,8 @@ def main(argv=None):
     p.add_argument("--stiffness", default="H", help="the base model's K̂b (preset or N·mm/rad; co-design moves it)")
     p.add_argument("--duration", type=float, default=6.0)
     p.add_argument("--window", type=float, default=2.0)
-    p.add_argument("--stiffness-range", type=_range, default=(0.0156, 0.125), metavar="LO:HI",
-                   help="K̂b range, N·mm/rad (the grid's; default 0.0156:0.125)")
+    p.add_argument("--stiffness-range", type=_range, default=(0.015625, 0.125), metavar="LO:HI",
+                   help="K̂b range, N·mm/rad (the grid's; default 0.015625:0.125 = H/4 … 2H)")
     p.add_argument("--fin-ratio-range", type=_range, default=(1.0, 8.0), metavar="LO:HI",
                    help="Γ range (the grid's; default 1:8)")
     p.add_argument("--restarts", type=int, default=8)
@@ -230,6 +258,8 @@ def main(argv=None):
     p.add_argument("--json", default=None, help="write the numbers here")
     args = p.parse_args(argv)
 
+    # the script's own process: compiled kernels persist for the next run (MUBOT_JAX_CACHE_DIR; 'off')
+    mj.xla.enable_compilation_cache()
     print(banner())
     print("command: python " + " ".join(shlex.quote(a) for a in [sys.argv[0], *(argv or sys.argv[1:])]))
     opts = mj.SimOptions(duration=args.duration, window=args.window)
@@ -251,12 +281,15 @@ def main(argv=None):
     if args.run_grid:
         csv_path, grid_wall = run_grid(args, args.run_grid)
     if csv_path:
-        rows, sims = read_grid(csv_path, args.updates, args.rollouts)
+        rows, sims, g_updates, g_rollouts = read_grid(csv_path, args.updates, args.rollouts)
         best_row, best_point, points = grid_optima(rows)
         grid = {"csv": csv_path, "rows": len(rows), "points": points, "sims": sims, "best_row": best_row,
                 "best_point": best_point, "wall_s": grid_wall}
-        print(f"grid: {len(points)} points, {len(rows)} rows (point × repeat), {sims:,} simulations"
+        print(f"grid: {len(points)} points, {len(rows)} rows (point × repeat) of {g_updates} EPHE updates × "
+              f"{g_rollouts} rollouts + 1 exact swim of the final gait = {sims:,} simulations"
               + (f", wall {grid_wall:.0f} s" if grid_wall else ""))
+        sampled = max((r["sampled"] for r in rows if math.isfinite(r["sampled"])), default=math.nan)
+        print(f"grid: fastest single sampled rollout {sampled:.3f} cm/s (a sample, not a search's result)")
         print(f"grid optimum (fastest row): {best_row['speed']:.3f} cm/s at K̂b {best_row['stiffness']:.4g} N·mm/rad, "
               f"Γ {best_row['fin_ratio']:.3g} (repeat {best_row['repeat']})")
         v = points[best_point]

@@ -5,7 +5,8 @@ Each notebook is executed with nbclient in a fresh ``python3`` kernel of this in
 directory; any cell error fails the test. The kernel is a separate process: it runs in JAX's
 default float32, not in the float64 that ``conftest.py`` sets for this process, and with
 matplotlib's inline backend as for a user. Measured on the shared 2-core development VM:
-quickstart 30 s, ca_cp_sensitivity 81 s, differentiable_gaits 74 s (compilation included).
+quickstart 30 s, ca_cp_sensitivity 81 s, differentiable_gaits 74 s (compilation included);
+codesign 161 s (2026-12-17, under a load of about 4).
 """
 
 from __future__ import annotations
