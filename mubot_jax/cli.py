@@ -3,7 +3,9 @@
 Each sub-command lives in ``mubot_jax/commands/<name>.py``.  Arguments are parsed before JAX is
 imported (a mistyped flag is reported at once); bad arguments print one line and exit with code 2
 (never a traceback): commands raise :class:`~mubot_jax.commands.UsageError`, the API raises
-``ValueError``, and :func:`main` turns either into that line.
+``ValueError``, and :func:`main` turns either into that line.  Checks across several flags of a
+command run before JAX loads too: the command sets ``check_args`` (``parser.set_defaults``), which
+:func:`main` calls right after parsing (``optimize`` checks its ``--codesign`` flags so).
 """
 
 from __future__ import annotations

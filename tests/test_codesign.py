@@ -169,6 +169,16 @@ def test_short_codesign_run_improves_and_reports_its_cost(model, config):
     assert float(res.best_model.joint_stiffness) == res.best_design["joint_stiffness"]
 
 
+def test_cost_ratio_is_measured_on_the_restart_batch(model, config):
+    """measure_cost_ratio times the co-design evaluation against the same batch's forward swims
+    (the kernels the tests above compiled: nothing new to compile)."""
+    space = cd.design_space(ALL, BOUNDS)
+    cost = cd.measure_cost_ratio(model, OPTS, config, space, 2, repeats=1)
+    assert set(cost) >= {"ratio", "grad_s", "forward_s", "grad_first_s", "forward_first_s"}
+    assert cost["grad_s"] > 0 and cost["forward_s"] > 0
+    assert cost["ratio"] == pytest.approx(cost["grad_s"] / cost["forward_s"])
+
+
 def _run_cli(argv):
     try:
         return main(argv)
