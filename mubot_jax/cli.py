@@ -3,7 +3,9 @@
 Each sub-command lives in ``mubot_jax/commands/<name>.py``.  Arguments are parsed before JAX is
 imported (a mistyped flag is reported at once); bad arguments print one line and exit with code 2
 (never a traceback): commands raise :class:`~mubot_jax.commands.UsageError`, the API raises
-``ValueError``, and :func:`main` turns either into that line.
+``ValueError``, and :func:`main` turns either into that line.  Checks across several flags of a
+command run before JAX loads too: the command sets ``check_args`` (``parser.set_defaults``), which
+:func:`main` calls right after parsing (``optimize`` checks its ``--codesign`` flags so).
 """
 
 from __future__ import annotations
@@ -142,6 +144,14 @@ def _stop_line(command: str, what: str) -> str:
 def main(argv=None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    # a command's checks across its flags (set_defaults(check_args=…)), still before JAX loads
+    check = getattr(args, "check_args", None)
+    if check is not None:
+        try:
+            check(args)
+        except (UsageError, ValueError) as exc:
+            print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
+            return 2
     use_all_host_cores()  # before a command initialises a JAX backend
     quiet_xla_logs()
     import jax
