@@ -130,7 +130,11 @@ def lines_figure(records, grid):
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(AXIS_LABELS.get(along, along))
         _mark_paper(ax, along, [_x(r, along) for r in records])
-    axes.flat[0].legend(fontsize=7, title="best repeat (line), mean ± sd (bars)", title_fontsize=7)
+    # one legend for every panel, under the figure, so no panel's data hides behind it
+    handles, labels = axes.flat[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="outside lower center", ncols=min(len(labels), 6), fontsize=8,
+               title="line: best repeat; bars: mean ± sd over the repeats; dotted: the paper's values",
+               title_fontsize=8)
     # the thrust split: the share of the friction resistance each mechanism balances (in periodic
     # swimming the mean thrusts cancel the friction, so the shares add up to ≈ 1)
     for mech, ax in zip(SPLIT, list(axes.flat)[len(panels):]):
