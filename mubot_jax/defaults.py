@@ -27,6 +27,22 @@ DURATION = 6.0  # s, swim length (the paper's)
 WINDOW = 2.0  # s, reward window at the end of the swim (the paper's)
 SAVE_EVERY = 10  # steps between stored samples of a trajectory
 
+# ---- the objective of the optimisers (physics.swim.Objective; docs/model.md §8) ------------------
+#: what EPHE and gradient ascent maximise: the paper's speed U, or U with a cost of the mean
+#: electrical power P̄_el over the reward window (weighted, or above a budget)
+OBJECTIVES = ("speed", "power-weighted", "power-budget")
+DEFAULT_OBJECTIVE = "speed"
+#: w of "power-weighted" (J = U − w·P̄_el) and the penalty of "power-budget", (m/s)/W.  0.05 makes
+#: 1 W of electrical power worth 5 cm/s: the order of the optimised speeds (≈ 10 cm/s) per the order
+#: of their powers (≈ 1 W at e_max, R = 10 Ω), so that neither term swamps the other
+DEFAULT_POWER_WEIGHT = 0.05
+#: P_budget of "power-budget", W (J = U − w·max(0, P̄_el − P_budget))
+DEFAULT_POWER_BUDGET = 0.25
+#: the largest power weight the CLI takes, (m/s)/W: at 10, 10 mW would cost 10 cm/s, every gait
+#: is best standing still and the front has collapsed long before
+MAX_POWER_WEIGHT = 10.0
+STANDARD_GRAVITY = 9.80665  #: g, m/s² (cost of transport, docs/model.md §8)
+
 # ---- gait optimisation (optimise.*; docs/ephe.md, docs/gradients.md) ----------------------------
 DEFAULT_ROLLOUTS = 50  #: M, rollouts per EPHE update (paper Sec. III)
 DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)

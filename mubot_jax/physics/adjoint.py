@@ -51,7 +51,8 @@ from . import dynamics
 from .gait import Gait
 from .integrate import get_step
 from .model import Model
-from .swim import SimOptions, State, batch_axes, centre_of_mass, forward_speed, initial_state, vector_field
+from .swim import (SimOptions, State, batch_axes, centre_of_mass, electrical_power, forward_speed, initial_state,
+                   vector_field)
 
 #: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
 #: Measured with benchmarks/grad_cost.py (NoA 4, 6 s swim, float32, 2-core CPU): gradient ÷
@@ -252,7 +253,15 @@ def _reward_adjoint(model, gait, options, state, block, lanes):
     com0 = centre_of_mass(links, tuple(states[n1, j] for j in range(nq)))
     com1 = centre_of_mass(links, tuple(states[n, j] for j in range(nq)))
     psi = states[n1 + 1:, 2]  # headings of the window's states n1+1..n
-    return forward_speed(com0, com1, jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi)), options.window)
+    speed = forward_speed(com0, com1, jnp.sum(jnp.cos(psi)), jnp.sum(jnp.sin(psi)), options.window)
+    if not options.objective.needs_power:
+        return speed
+    # P̄_el over the window's states n1..n−1 (left Riemann sum, as the forward rollout): a function
+    # of the stored states, so the adjoint's state cotangents carry its gradient, and of the gait
+    # and model directly (ordinary reverse mode outside the custom_vjp)
+    t = (n1 + jnp.arange(options.n_window)) * options.dt
+    power = electrical_power(model, gait, t, tuple(states[n1:n, nq + 3 + j] for j in range(model.noa)))
+    return options.objective.value(speed, jnp.mean(power))
 
 
 def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | None = None,
@@ -278,9 +287,17 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
     zero = jnp.zeros_like(y0[0][0])
     com_start = centre_of_mass(links, y0[0])
 
+    needs_power = options.objective.needs_power
+
     def one(carry, i):
-        """Step i (0-based) → state i+1; accumulate heading in the window; latch COM at n1."""
-        y, hc, hs, cx, cy = carry
+        """Step i (0-based) → state i+1; accumulate heading in the window; latch COM at n1; with a
+        power objective, accumulate P_el of the pre-step state over the window (as the rollout)."""
+        if needs_power:
+            y, hc, hs, cx, cy, pw = carry
+            live_pre = jnp.logical_and(i < n, i >= n1)
+            pw = pw + jnp.where(live_pre, electrical_power(model, gait, i * dt, y[1][3:]), 0.0)
+        else:
+            y, hc, hs, cx, cy = carry
         y_new = step(f, i * dt, y, dt)
         live = i < n  # padding steps pass the state through
         y_new = jax.tree_util.tree_map(lambda a, b: jnp.where(live, a, b), y_new, y)
@@ -293,9 +310,11 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
             mx, my = centre_of_mass(links, y_new[0])
             cx = jnp.where(latch, mx, cx)
             cy = jnp.where(latch, my, cy)
+        if needs_power:
+            return (y_new, hc, hs, cx, cy, pw)
         return (y_new, hc, hs, cx, cy)
 
-    carry0 = (y0, zero, zero, com_start[0], com_start[1])
+    carry0 = (y0, zero, zero, com_start[0], com_start[1]) + ((zero,) if needs_power else ())
     if isinstance(reverse, PlainReverse):
         def body(carry, i):
             return one(carry, i), None
@@ -317,8 +336,9 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
             return run_chunk(carry, k), None
 
         carry, _ = jax.lax.scan(outer, carry0, jnp.arange(m))
-    y, hc, hs, cx, cy = carry
-    return forward_speed((cx, cy), centre_of_mass(links, y[0]), hc, hs, options.window)
+    y, hc, hs, cx, cy = carry[:5]
+    speed = forward_speed((cx, cy), centre_of_mass(links, y[0]), hc, hs, options.window)
+    return options.objective.value(speed, carry[5] / options.n_window) if needs_power else speed
 
 
 # ---- the compiled value-and-gradient kernel ------------------------------------------------------

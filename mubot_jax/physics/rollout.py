@@ -39,8 +39,8 @@ from .integrate import get_step
 from .model import Model
 # The swim's definitions live in .swim (the adjoint needs them too); re-exported here, where the
 # public API has always named them.
-from .swim import (SimOptions, State, batch_axes, centre_of_mass, forward_speed, initial_state,  # noqa: F401
-                   link_frames, rest_state, unstack, vector_field)
+from .swim import (Objective, SimOptions, State, batch_axes, centre_of_mass, electrical_power,  # noqa: F401
+                   forward_speed, initial_state, link_frames, rest_state, unstack, vector_field)
 
 
 @jax.tree_util.register_dataclass
@@ -94,15 +94,30 @@ def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None =
     y = _advance(f, step, y0, 0.0, dt, n1) if n1 > 0 else y0
     com0 = centre_of_mass(params.links, y[0])
 
-    def body(i, carry):
-        y, hc, hs = carry
-        y = step(f, (n1 + i) * dt, y, dt)
-        return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2])
-
     zero = jnp.zeros_like(y0[0][0])
-    y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
+    objective = options.objective
+    if not objective.needs_power:  # the paper's reward: exactly the kernel it always compiled
+        def body(i, carry):
+            y, hc, hs = carry
+            y = step(f, (n1 + i) * dt, y, dt)
+            return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2])
+
+        y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
+        com1 = centre_of_mass(params.links, y[0])
+        return forward_speed(com0, com1, hc, hs, options.window)
+
+    def body_power(i, carry):
+        # P_el at the state *before* the step: the window's left Riemann sum over [T − window, T),
+        # the mean that study.analysis takes over the stored samples (Eq. E2)
+        y, hc, hs, pw = carry
+        t = (n1 + i) * dt
+        pw = pw + electrical_power(model, gait, t, y[1][3:])
+        y = step(f, t, y, dt)
+        return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2]), pw
+
+    y, hc, hs, pw = jax.lax.fori_loop(0, options.n_window, body_power, (y, zero, zero, zero))
     com1 = centre_of_mass(params.links, y[0])
-    return forward_speed(com0, com1, hc, hs, options.window)
+    return objective.value(forward_speed(com0, com1, hc, hs, options.window), pw / options.n_window)
 
 
 def check_swimmer(model, gait, options) -> None:

@@ -20,12 +20,62 @@ import numpy as np
 
 from .. import defaults
 from . import dynamics
+from .gait import Gait, voltage_coefficients
 from .integrate import get_step
 from .model import LinkConstants, Model
 
 
 #: the most steps one swim may take: the integration loops count in int32
 MAX_STEPS = 2**31 - 1
+
+
+@dataclasses.dataclass(frozen=True)
+class Objective:
+    """What the reward kernels return and the optimisers maximise (static, hashable; docs/model.md
+    §8, Eq. E8–E9).  A change recompiles; the default is the paper's reward and compiles exactly the
+    kernel it always did (no power is accumulated).
+
+    Attributes:
+      kind: ``"speed"`` (default): J = U, the forward speed of §6 (m/s).
+        ``"power-weighted"``: J = U − weight·P̄_el (Eq. E8).
+        ``"power-budget"``: J = U − weight·max(0, P̄_el − budget) (Eq. E9).
+        P̄_el is the mean electrical power Σ_j E_j i_j (Eq. 1, Eq. E1) over the reward window, W.
+      weight: w, (m/s)/W, finite and ≥ 0 (0 for ``"speed"``).
+      budget: P_budget, W, finite and ≥ 0 (``"power-budget"`` only; 0 otherwise).
+
+    J is in m/s whatever the kind, so the optimisers' curves and best values keep their unit.
+    """
+
+    kind: str = defaults.DEFAULT_OBJECTIVE
+    weight: float = 0.0
+    budget: float = 0.0
+
+    def __post_init__(self):
+        if self.kind not in defaults.OBJECTIVES:
+            raise ValueError(f"objective kind must be one of {', '.join(defaults.OBJECTIVES)}, got {self.kind!r}")
+        for name, unit in (("weight", "(m/s)/W"), ("budget", "W")):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v) and v >= 0):
+                raise ValueError(f"objective {name} must be a finite number >= 0 {unit}, got {v!r}")
+        # one value per objective, so equal objectives hash equal (and share a compile)
+        if self.kind == "speed" and (self.weight or self.budget):
+            raise ValueError("the speed objective takes no weight or budget (use kind='power-weighted' or "
+                             f"'power-budget'), got weight={self.weight!r}, budget={self.budget!r}")
+        if self.kind == "power-weighted" and self.budget:
+            raise ValueError(f"the power-weighted objective takes no budget, got budget={self.budget!r}")
+
+    @property
+    def needs_power(self) -> bool:
+        """Whether the rollout must accumulate P̄_el (not for the paper's speed)."""
+        return self.kind != "speed"
+
+    def value(self, speed, mean_power):
+        """J (m/s) from the speed U (m/s) and the window-mean electrical power P̄_el (W); traceable."""
+        if self.kind == "speed":
+            return speed
+        if self.kind == "power-weighted":
+            return speed - self.weight * mean_power  # Eq. E8
+        return speed - self.weight * jnp.maximum(mean_power - self.budget, 0.0)  # Eq. E9
 
 
 @dataclasses.dataclass(frozen=True)
@@ -38,6 +88,8 @@ class SimOptions:
       window: reward window at the end of the swim, s (paper: last 2 s).
       method: ``"rk4"`` (default), ``"rk2"`` or ``"euler"``.
       save_every: steps between stored samples in :func:`simulate`.
+      objective: what the reward kernels return (:class:`Objective`; default the paper's speed).
+        Only ``reward``, ``batch_rewards`` and their gradients read it; ``simulate`` ignores it.
     """
 
     dt: float = defaults.DT
@@ -45,6 +97,7 @@ class SimOptions:
     window: float = defaults.WINDOW
     method: str = "rk4"
     save_every: int = defaults.SAVE_EVERY
+    objective: Objective = Objective()
 
     def __post_init__(self):
         for name in ("dt", "duration", "window"):
@@ -63,6 +116,8 @@ class SimOptions:
             raise ValueError(f"duration/dt = {self.duration:g}/{self.dt:g} = {self.duration / self.dt:.3g} steps; a swim "
                              f"takes at most {MAX_STEPS} (the loop counter is a 32-bit integer)")
         get_step(self.method)  # validates the name
+        if not isinstance(self.objective, Objective):
+            raise ValueError(f"objective must be an Objective, got {type(self.objective).__name__}")
 
     @property
     def n_steps(self) -> int:
@@ -136,6 +191,23 @@ def forward_speed(com0, com1, heading_cos_sum, heading_sin_sum, window):
     hc, hs = heading_cos_sum, heading_sin_sum
     norm = jnp.sqrt(hc * hc + hs * hs) + 1e-30
     return ((com1[0] - com0[0]) * hc + (com1[1] - com0[1]) * hs) / (norm * window)
+
+
+def electrical_power(model: Model, gait: Gait, t, phid):
+    """Electrical power drawn by the actuators, P_el = Σ_j E_j i_j with i_j = (E_j − k_EMF φ̇_j)/R
+    (Eq. 1, Eq. E1) and E_j(t) of Eq. 14, W.
+
+    ``t``: time(s), s; ``phid``: a sequence of at least NoA joint rates φ̇_1… (rad/s), each of t's
+    shape (actuated joints first; the fin joint, if given, is ignored).  Traceable; the shape of t.
+    """
+    a, b = voltage_coefficients(gait)  # E_j = a_j sin 2πft + b_j cos 2πft (Eq. 14 expanded)
+    w = 2.0 * jnp.pi * jnp.asarray(gait.frequency)
+    st, ct = jnp.sin(w * t), jnp.cos(w * t)
+    total = 0.0
+    for j in range(model.noa):
+        e = a[j] * st + b[j] * ct
+        total = total + e * (e - model.back_emf_constant * phid[j])
+    return total / model.resistance
 
 
 def vector_field(params):
