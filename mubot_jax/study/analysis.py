@@ -27,6 +27,16 @@ gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md �
   (0 head, 1..NoA−1 body, NoA peduncle, NoA+1 fin).
 * tail torque by mechanism: torque about the fin joint (the fin link's anterior joint) from
   each fluid mechanism, plus the fin-joint spring torque; RMS over the window (means are ≈ 0).
+* efficiency (docs/model.md §8, Eq. E1–E7), window means of the diagnostics, U = the speed above
+  (the COM displacement of this very trajectory, so that energy and distance come from one swim):
+  ``electrical_power_W`` P̄_el = ⟨Σ E_j i_j⟩, ``joule_power_W`` ⟨Σ i_j² R⟩, ``actuator_power_W``
+  ⟨Σ T_j φ̇_j⟩ (P̄_el = P̄_J + P̄_act exactly, Eq. 1); ``energy_per_metre_J_m`` P̄_el/U and
+  ``cost_of_transport`` P̄_el/(m g U) with m the rigid links' mass and g standard gravity — both
+  NaN where U ≤ 0 or U is not finite (a swimmer that does not advance has no energy per metre);
+  ``thrust_power_W`` = R̄·U with R̄ = −⟨Σ_links f_friction·u⟩ the mean skin-friction resistance,
+  which the thrust of the other mechanisms balances in periodic swimming; ``mechanical_efficiency``
+  thrust power / P̄_el (NaN when P̄_el ≤ 0); ``propulsive_efficiency`` thrust power / P̄_act (its
+  hydrodynamic factor: η = (P̄_act/P̄_el)·η_prop; NaN when P̄_act ≤ 0).
 """
 
 from __future__ import annotations
@@ -35,6 +45,7 @@ import math
 
 import numpy as np
 
+from ..defaults import STANDARD_GRAVITY
 from ..physics.diagnostics import MECHANISMS, diagnose, link_geometry
 from ..physics.gait import Gait
 from ..physics.model import Model, link_constants
@@ -159,6 +170,8 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
 
     tail_torque = {mech: rms(np.asarray(diag.wrench[mech])[win, fin, 0]) for mech in MECHANISMS}
     tail_torque["spring"] = rms(np.asarray(diag.joint_spring)[win, noa])
+    mass = float(sum(float(x) for x in link_constants(model).mass))
+    efficiency = efficiency_metrics(diag, win, speed, thrust_total["friction"], mass)
 
     return {
         "diverged": False,
@@ -180,4 +193,32 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
         "thrust_per_link_N": thrust_per_link,
         "drag_thrust_per_link_N": thrust_per_link["drag"],
         "tail_torque_rms_Nm": tail_torque,
+        **efficiency,
+    }
+
+
+def efficiency_metrics(diag, win, speed: float, friction_thrust: float, mass: float,
+                       gravity: float = STANDARD_GRAVITY) -> dict:
+    """The efficiency numbers of :func:`analyze` (module doc; docs/model.md §8, Eq. E1–E7).
+
+    ``diag``: the swim's :class:`~mubot_jax.physics.diagnostics.Diagnostics` (T samples); ``win``:
+    (T,) bool mask of the reward window; ``speed``: U, m/s; ``friction_thrust``: the window mean of
+    the friction force projected on the swimming direction, summed over links, N (negative: it
+    resists); ``mass``: the swimmer's mass m, kg; ``gravity``: g, m/s².  Returns plain floats (NaN
+    where undefined, see the module doc)."""
+    p_el = float(np.mean(np.asarray(diag.electrical_power)[win]))  # Eq. E2
+    p_joule = float(np.mean(np.asarray(diag.joule_power)[win]))
+    p_act = float(np.mean(np.asarray(diag.actuator_power)[win]))
+    advancing = math.isfinite(speed) and speed > 0
+    thrust_power = -friction_thrust * speed  # Eq. E6: the resistance R̄ times U
+    return {
+        "electrical_power_W": p_el,
+        "joule_power_W": p_joule,
+        "actuator_power_W": p_act,
+        "energy_per_metre_J_m": p_el / speed if advancing else float("nan"),  # Eq. E4
+        "cost_of_transport": p_el / (mass * gravity * speed) if advancing else float("nan"),  # Eq. E5
+        "thrust_power_W": float(thrust_power),
+        "mechanical_efficiency": float(thrust_power / p_el) if p_el > 0 else float("nan"),  # Eq. E7
+        # the hydrodynamic factor of Eq. E7 alone (thrust power per mechanical power delivered)
+        "propulsive_efficiency": float(thrust_power / p_act) if p_act > 0 else float("nan"),
     }
