@@ -35,7 +35,7 @@ _EXPORTS = {
     "gait_to_vector": ".physics.gait", "make_gait": ".physics.gait", "travelling_wave_gait": ".physics.gait",
     "vector_to_gait": ".physics.gait", "voltages": ".physics.gait",
     "Model": ".physics.model", "stack_models": ".physics.model",
-    "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
+    "Objective": ".physics.rollout", "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
     "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",
     "simulate": ".physics.rollout",
     "HYDRO_PRESETS": ".study.protocol", "STIFFNESS_PRESETS_NMM": ".study.protocol", "make_model": ".study.protocol",

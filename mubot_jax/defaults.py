@@ -36,12 +36,20 @@ DEFAULT_OBJECTIVE = "speed"
 #: 1 W of electrical power worth 5 cm/s: the order of the optimised speeds (≈ 10 cm/s) per the order
 #: of their powers (≈ 1 W at e_max, R = 10 Ω), so that neither term swamps the other
 DEFAULT_POWER_WEIGHT = 0.05
-#: P_budget of "power-budget", W (J = U − w·max(0, P̄_el − P_budget))
-DEFAULT_POWER_BUDGET = 0.25
+#: P_budget of "power-budget", W (J = U − w·max(0, P̄_el − P_budget)): about half of what NoA 4
+#: draws at the cap (Σ e_max²/(2R) = 1.24 W; nearly all of P_el is Joule heat, docs/model.md §8)
+DEFAULT_POWER_BUDGET = 0.5
+#: w of "power-budget", (m/s)/W: steep, so the budget acts as a soft limit (0.1 W over costs 10 cm/s)
+DEFAULT_BUDGET_PENALTY = 1.0
 #: the largest power weight the CLI takes, (m/s)/W: at 10, 10 mW would cost 10 cm/s, every gait
 #: is best standing still and the front has collapsed long before
 MAX_POWER_WEIGHT = 10.0
 STANDARD_GRAVITY = 9.80665  #: g, m/s² (cost of transport, docs/model.md §8)
+#: the Pareto front of one case (study.pareto): power weights w, (m/s)/W, and a small EPHE budget
+#: per weight (all weights search together, one batched call per update)
+PARETO_WEIGHTS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)
+PARETO_UPDATES = 15
+PARETO_ROLLOUTS = 20
 
 # ---- gait optimisation (optimise.*; docs/ephe.md, docs/gradients.md) ----------------------------
 DEFAULT_ROLLOUTS = 50  #: M, rollouts per EPHE update (paper Sec. III)

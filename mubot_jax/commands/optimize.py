@@ -9,6 +9,10 @@ Example::
 
 ``--steps`` is the number of EPHE updates (M = --rollouts rollouts each) or of gradient steps
 (each evaluates the reward and gradient of every restart).  See docs/gradients.md.
+
+``--objective power-weighted --power-weight 0.05`` maximises U − w·P̄_el instead of the speed U
+(``power-budget`` penalises only the power above ``--power-budget``; docs/model.md §8); the best
+gait's speed, electrical power and cost of transport are then printed and written too.
 """
 
 from __future__ import annotations
@@ -32,6 +36,7 @@ def register(subparsers) -> None:
     p.add_argument("--method", choices=("ephe", "grad"), default="grad", help="optimiser (default grad)")
     flags.add_model_args(p)
     flags.add_integration_args(p, save_every=False)
+    flags.add_objective_args(p)
     b = p.add_argument_group("gait bounds (both methods)")
     flags.add_bounds_args(b)
     p.add_argument("--steps", type=flags.positive_int_type, default=None,
@@ -85,6 +90,7 @@ def _check_work(args) -> None:
 def run(args) -> int:
     if args.out is not None:
         flags.check_out_path(args.out, (".json",))
+    objective_fields = flags.objective_from_args(args)  # before JAX: a flag that does not fit is one line
     _check_work(args)
 
     import jax
@@ -93,13 +99,22 @@ def run(args) -> int:
     from ..physics.adjoint import reverse_mode
     from ..physics.gait import gait_to_dict
 
+    from ..physics.rollout import Objective
+
     model, labels = flags.build_model(args)
     options = flags.build_options(args)
+    objective = Objective(**objective_fields)
     key = jax.random.PRNGKey(args.seed)
     bl = float(model.body_length)
     hm = labels["hm"] or "custom"
     print(f"optimize: method {args.method}, NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, "
           f"{args.duration:g} s swims (reward on the last {args.window:g} s), seed {args.seed}")
+    unit = "cm/s"
+    if objective.needs_power:
+        cost = (f"{objective.weight:g} (m/s)/W × P̄_el" if objective.kind == "power-weighted" else
+                f"{objective.weight:g} (m/s)/W × max(0, P̄_el − {objective.budget:g} W)")
+        print(f"objective: {objective.kind}, J = U − {cost} (printed in cm/s)")
+        unit = "cm/s of J"
     sys.stdout.flush()
 
     bounds = flags.bounds_from_args(args)
@@ -111,9 +126,10 @@ def run(args) -> int:
 
         def cb(u, mx, best):
             print(f"update {u + 1:4d}  sims {(u + 1) * restarts * config.rollouts:6d}  "
-                  f"max {100 * float(mx.max()):8.3f} cm/s  best {100 * best:8.3f} cm/s", flush=True)
+                  f"max {100 * float(mx.max()):8.3f} {unit}  best {100 * best:8.3f} {unit}", flush=True)
 
-        res = ps.optimize_gait_ephe(model, options, key, restarts=restarts, updates=steps, config=config, callback=cb)
+        res = ps.optimize_gait_ephe(model, options, key, restarts=restarts, updates=steps, config=config,
+                                    objective=objective, callback=cb)
         extra = {"rollouts": config.rollouts, "elite": config.elite, "updates": steps}
     else:
         steps = ga.DEFAULT_STEPS if args.steps is None else args.steps
@@ -122,17 +138,31 @@ def run(args) -> int:
 
         def cb(s, v, best):
             vals = " ".join(f"{100 * float(x):7.3f}" for x in v)
-            print(f"step {s:4d}  rewards [{vals}] cm/s  best {100 * best:8.3f} cm/s", flush=True)
+            print(f"step {s:4d}  rewards [{vals}] {unit}  best {100 * best:8.3f} {unit}", flush=True)
 
         res = ga.optimize_gait(model, options, key, restarts=restarts, steps=steps, optimizer=args.optimizer,
                             learning_rate=args.lr, clip=args.clip, config=config,
-                            reverse=reverse_mode(args.checkpoint), callback=cb)
+                            reverse=reverse_mode(args.checkpoint), objective=objective, callback=cb)
         extra = {"optimizer": args.optimizer.lower(), "learning_rate": args.lr, "clip": args.clip,
                  "steps": steps, "n_nan_gradients": res.n_nan, "checkpoint": args.checkpoint}
 
     best = res.best_reward
-    print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s")
     gd = gait_to_dict(res.best_gait)
+    efficiency = {}
+    if objective.needs_power:
+        print(f"best: J = {100 * best:.3f} cm/s")
+        if math.isfinite(best):
+            # the best gait's own speed and power: one re-simulated swim (docs/model.md §8)
+            from ..study.analysis import analyze
+
+            a = analyze(model, res.best_gait, options)
+            efficiency = {k: a.get(k) for k in ("speed_sim_m_s", "electrical_power_W", "energy_per_metre_J_m",
+                                                "cost_of_transport", "mechanical_efficiency")}
+            if not a.get("diverged"):
+                print(f"best gait: U {100 * a['speed_sim_m_s']:.3f} cm/s = {a['speed_sim_m_s'] / bl:.4f} BL/s, "
+                      f"P̄_el {a['electrical_power_W']:.4g} W, cost of transport {a['cost_of_transport']:.4g}")
+    else:
+        print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s")
     print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
           f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase_cycles'])}] cycles")
     if args.out is not None:
@@ -145,6 +175,9 @@ def run(args) -> int:
             "dt": args.dt, "best_reward_m_s": best, "best_reward_bl_s": best / bl, "gait": gd,
             "best_curve_m_s": [float(x) for x in res.best_curve], **extra,
         }
+        if objective.needs_power:  # the speed objective's file keeps its old fields only
+            doc["objective"] = objective_fields
+            doc["efficiency"] = efficiency
         from ..study.io import atomic_write_json
 
         atomic_write_json(args.out, doc)

@@ -19,10 +19,11 @@ from ..physics.gait import Gait
 from ..physics.gradients import as_float, batch_reward_and_grad
 from ..defaults import DEFAULT_LEARNING_RATE, DEFAULT_STEPS, GRAD_RESTARTS, OPTIMIZERS  # noqa: F401
 from ..physics.model import Model
-from ..physics.rollout import SimOptions
+from ..physics.rollout import Objective, SimOptions
 from ..xla import jit
 from . import ephe
 from .gait_space import check_search, initial_z, numpy_gait, z_gaits, z_pullback
+from .policy_search import with_objective
 
 
 def batch_value_and_grad_z(model: Model, z, options: SimOptions, config: ephe.EPHEConfig, *,
@@ -92,7 +93,7 @@ class GradResult:
 def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *, restarts: int = DEFAULT_RESTARTS,
                   steps: int = DEFAULT_STEPS, optimizer: str = "adam", learning_rate: float = DEFAULT_LEARNING_RATE,
                   clip: float | None = None, config: ephe.EPHEConfig | None = None, z0=None,
-                  reverse: ReverseMode = BatchedAdjoint(),
+                  reverse: ReverseMode = BatchedAdjoint(), objective: Objective | None = None,
                   callback: Callable[[int, np.ndarray, float], Any] | None = None) -> GradResult:
     """Gradient ascent on the reward from ``restarts`` random starts, vmapped in one call per step.
 
@@ -102,8 +103,13 @@ def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *,
     (:data:`OPTIMIZERS`; default Adam) to −reward.  Non-finite gradients are zeroed (the restart
     keeps its parameters for that step).  ``callback(step, rewards (R,), best_so_far)`` is called
     after each evaluation.  Returns a :class:`GradResult`.
+
+    ``objective``: what is maximised (:class:`~mubot_jax.physics.swim.Objective`), replacing
+    ``options.objective`` when given; every reverse mode differentiates the power objectives (the
+    batched adjoint through the stored states, docs/model.md §8).
     """
     config = check_search(model.noa, config, restarts, steps=(steps, 0))
+    options = with_objective(options, objective)
     tx = make_optimizer(optimizer, learning_rate, clip)
     if z0 is None:
         key = jax.random.PRNGKey(0) if key is None else key

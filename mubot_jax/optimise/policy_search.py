@@ -12,11 +12,12 @@ import time
 from typing import Any, Callable
 
 import jax
+import jax.numpy as jnp
 import numpy as np
 
 from ..physics.gait import Gait, vector_to_gait
 from ..physics.model import Model
-from ..physics.rollout import SimOptions, batch_rewards
+from ..physics.rollout import Objective, SimOptions, batch_rewards, batch_speed_and_power
 from ..defaults import DEFAULT_UPDATES, EPHE_RESTARTS  # noqa: F401
 from . import ephe
 from .gait_space import check_search, numpy_gait, z_gaits
@@ -25,7 +26,8 @@ from .gait_space import check_search, numpy_gait, z_gaits
 DEFAULT_RESTARTS = EPHE_RESTARTS  #: independent searches of :func:`optimize_gait_ephe` (mubot_jax.defaults)
 
 
-def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig):
+def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig, *,
+                power_weights=None):
     """One EPHE update (Eq. 16–17) of S independent searches, all S·M rollouts in one batched call.
 
     Args:
@@ -34,6 +36,9 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
       models: the model(s) of the rollouts: shared, or with length-S·M leaves (search-major,
         rollout-minor; :func:`~mubot_jax.physics.model.stack_models`).
       options: integration settings.  config: EPHE settings (M = ``config.rollouts``).
+      power_weights: None (the rewards are ``options.objective``'s), or (S,) weights w_s in
+        (m/s)/W, one per search: search s then maximises U − w_s·P̄_el (Eq. E8), all searches in
+        the same two compiled kernels (:func:`~mubot_jax.physics.rollout.batch_speed_and_power`).
 
     Returns:
       ``(states, info, z, rewards)``: the updated states, :func:`~mubot_jax.optimise.ephe.tell`'s
@@ -42,9 +47,27 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
     z, gamma = ephe.batch_ask(states, keys, config)
     s_count, m_count, dim = z.shape
     gaits = vector_to_gait(gamma.reshape(s_count * m_count, dim))
-    rewards = batch_rewards(models, gaits, options).reshape(s_count, m_count)
+    if power_weights is None:
+        rewards = batch_rewards(models, gaits, options).reshape(s_count, m_count)
+    else:
+        w = np.asarray(power_weights, dtype=float)
+        if w.shape != (s_count,) or not np.all(np.isfinite(w)) or np.any(w < 0):
+            raise ValueError(f"power_weights must be {s_count} finite numbers >= 0 (m/s)/W, one per search, got {w!r}")
+        speed, power = batch_speed_and_power(models, gaits, options)
+        rewards = speed.reshape(s_count, m_count) - jnp.asarray(w, speed.dtype)[:, None] * power.reshape(s_count, m_count)
     states, info = ephe.batch_tell(states, z, rewards, config)
     return states, info, z, rewards
+
+
+def with_objective(options: SimOptions, objective: Objective | None) -> SimOptions:
+    """``options`` with ``objective`` (unchanged for None); ``ValueError`` for a non-Objective."""
+    if objective is None:
+        return options
+    if not isinstance(objective, Objective):
+        raise ValueError(f"objective must be an Objective (mubot_jax.physics.swim), got {type(objective).__name__}")
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
+    return dataclasses.replace(options, objective=objective)
 
 
 @dataclasses.dataclass
@@ -71,6 +94,7 @@ class EPHEResult:
 
 def optimize_gait_ephe(model: Model, options: SimOptions = SimOptions(), key=None, *, restarts: int = DEFAULT_RESTARTS,
                        updates: int = DEFAULT_UPDATES, config: ephe.EPHEConfig | None = None,
+                       objective: Objective | None = None,
                        callback: Callable[[int, np.ndarray, float], Any] | None = None) -> EPHEResult:
     """EPHE (paper settings by default: M = 50 rollouts, best K = 25) from ``restarts`` independent
     searches, all rollouts of one update in one batched call (:func:`ephe_update`).
@@ -79,8 +103,13 @@ def optimize_gait_ephe(model: Model, options: SimOptions = SimOptions(), key=Non
     ``jax.random.PRNGKey(0)``) exactly as :func:`~mubot_jax.optimise.gradient_ascent.optimize_gait`'s
     starts do, so both optimisers start from the same gaits for the same key.
     ``callback(update, max_rewards (S,), best_so_far)`` runs after each update.
+
+    ``objective``: what is maximised (:class:`~mubot_jax.physics.swim.Objective`; docs/model.md §8):
+    replaces ``options.objective`` when given (default: the options', the paper's speed).  Every
+    "reward" of the result is then that objective's J, m/s.
     """
     config = check_search(model.noa, config, restarts, updates=(updates, 1))
+    options = with_objective(options, objective)
     key = jax.random.PRNGKey(0) if key is None else key
     k_run = jax.random.fold_in(key, 1)
     states = ephe.batch_init(jax.random.split(key, restarts), config)

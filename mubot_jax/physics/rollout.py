@@ -323,3 +323,19 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
 def _batch_call(options, model, gaits):
     shared = tuple(np.ndim(x) == 0 for x in jax.tree_util.tree_leaves(model))
     return _differentiable_batch_rewards(options, shared, model, gaits)
+
+
+def batch_speed_and_power(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *, shard: bool = True):
+    """Speeds U (B,) m/s and window-mean electrical powers P̄_el (B,) W of a batch of gaits.
+
+    Two :func:`batch_rewards` calls whatever ``options.objective`` is: the speed objective (the
+    paper's kernel) and the power-weighted one with w = 1 (m/s)/W, J₁ = U − P̄_el (Eq. E8), so
+    P̄_el = U − J₁.  Two compiled kernels serve every power weight: J = U − w·P̄_el for any w is
+    then a host-side combination (what :func:`mubot_jax.study.pareto.pareto_front` needs, where a
+    static weight per search would compile once per weight).  Arguments as :func:`batch_rewards`.
+    """
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
+    speed = batch_rewards(model, gaits, dataclasses.replace(options, objective=Objective()), shard=shard)
+    unit = dataclasses.replace(options, objective=Objective("power-weighted", weight=1.0))
+    return speed, speed - batch_rewards(model, gaits, unit, shard=shard)

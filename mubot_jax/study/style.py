@@ -65,3 +65,21 @@ def stiffness_label(stiffness: str) -> str:
     """``M`` → ``stiffness M (medium)``."""
     word = STIFFNESS_WORDS.get(stiffness)
     return f"stiffness {stiffness}" + (f" ({word})" if word else "")
+
+
+#: Axis labels of the efficiency quantities (analysis keys, docs/model.md §8), in words and units.
+EFFICIENCY_LABELS = {
+    "speed_cm_s": "speed U (cm/s)",
+    "electrical_power_W": "mean electrical power P̄_el (W)",
+    "energy_per_metre_J_m": "energy per metre P̄_el/U (J/m)",
+    "cost_of_transport": "cost of transport P̄_el/(m g U)",
+    "mechanical_efficiency": "efficiency thrust power / P̄_el",
+}
+#: The Pareto front's points and the dominated ones (hues apart from the mechanisms' and HMs').
+FRONT_COLOUR = "#17becf"  # tab:cyan
+DOMINATED_COLOUR = "#bdbdbd"
+
+
+def efficiency_label(key: str) -> str:
+    """The axis label of efficiency quantity ``key`` (``cost_of_transport`` → words and units)."""
+    return EFFICIENCY_LABELS.get(key, key.replace("_", " "))
