@@ -107,6 +107,17 @@ def power_weight_type(text) -> float:
     return value
 
 
+def power_weights_type(text) -> list[float]:
+    """``--weights``: a comma list of power weights, each in 0..:data:`~mubot_jax.defaults.MAX_POWER_WEIGHT`."""
+    values = []
+    for part in str(text).split(","):
+        try:
+            values.append(power_weight_type(part.strip()))
+        except Exception as exc:  # noqa: BLE001 - argparse's error, naming the bad entry
+            raise _argparse_error(f"{exc} (in the list {text!r})") from None
+    return values
+
+
 def power_budget_type(text) -> float:
     """``--power-budget``: a finite number of watts >= 0."""
     try:

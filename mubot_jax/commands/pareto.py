@@ -30,7 +30,7 @@ def register(subparsers) -> None:
     flags.add_integration_args(p, save_every=False)
     b = p.add_argument_group("gait bounds")
     flags.add_bounds_args(b)
-    p.add_argument("--weights", default=",".join(f"{w:g}" for w in d.PARETO_WEIGHTS),
+    p.add_argument("--weights", type=flags.power_weights_type, default=list(d.PARETO_WEIGHTS),
                    help=f"power weights w, (m/s)/W, comma list of numbers in 0..{d.MAX_POWER_WEIGHT:g} "
                         f"(default {','.join(f'{w:g}' for w in d.PARETO_WEIGHTS)})")
     p.add_argument("--cost", choices=("cost_of_transport", "electrical_power_W", "energy_per_metre_J_m"),
@@ -46,20 +46,8 @@ def register(subparsers) -> None:
     p.set_defaults(func=run)
 
 
-def _weights(text) -> list[float]:
-    from .. import defaults as d
-
-    values = flags.parse_floats(text, "--weights")
-    if not values:
-        raise UsageError("--weights needs at least one power weight")
-    bad = [v for v in values if not 0 <= v <= d.MAX_POWER_WEIGHT]
-    if bad:
-        raise UsageError(f"--weights must be in 0..{d.MAX_POWER_WEIGHT:g} (m/s)/W, got {', '.join(f'{v:g}' for v in bad)}")
-    return values
-
-
 def run(args) -> int:
-    weights = _weights(args.weights)
+    weights = list(args.weights)
     if os.path.exists(args.out) and not os.path.isdir(args.out):
         raise UsageError(f"--out: {args.out!r} is a file; give a folder")
     if args.elite is not None and args.elite > args.rollouts:

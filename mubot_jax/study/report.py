@@ -18,11 +18,17 @@ from .io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figur
 from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
 from .style import (HM_COLOURS, HM_MARKERS, MECHANISM_COLOURS, STIFFNESS_STYLES, TICK_CODE_NOTE,
-                    case_code, mechanism_label, stiffness_label)
+                    case_code, efficiency_label, mechanism_label, stiffness_label)
 from .sweep import read_case
 
-#: The heading of summary.md's last section (everything above it predates the scorecard).
+#: The heading of summary.md's claims scorecard (everything above it predates the scorecard).
 SCORECARD_HEADING = "## Claims scorecard"
+#: The heading of the efficiency section, after the scorecard (so the sections above the
+#: scorecard read as they did before either existed).
+EFFICIENCY_HEADING = "## Efficiency of the best gaits"
+#: The efficiency keys of a repeat's analysis (study.analysis, docs/model.md §8) the report reads.
+EFFICIENCY_KEYS = ("electrical_power_W", "joule_power_W", "actuator_power_W", "energy_per_metre_J_m",
+                   "cost_of_transport", "thrust_power_W", "mechanical_efficiency", "propulsive_efficiency")
 
 
 def load_cases(out) -> list:
@@ -176,6 +182,53 @@ def fig4_speed(cases):
     return fig
 
 
+def best_efficiency(c) -> dict:
+    """The efficiency numbers (:data:`EFFICIENCY_KEYS`) of case ``c``'s best repeat, read from its
+    analysis with ``.get``: NaN for a key a record has not got (a folder written before the
+    efficiency metrics, or a repeat that diverged), so every folder renders."""
+    reps = c.get("repeats") or []
+    best = (c.get("summary") or {}).get("best_repeat", 0)
+    a = (reps[best].get("analysis") or {}) if isinstance(best, int) and 0 <= best < len(reps) else {}
+    return {k: _v(a.get(k)) for k in EFFICIENCY_KEYS}
+
+
+def fig_efficiency(cases):
+    """Energy per metre (J/m) and cost of transport of every case's best gait (docs/model.md §8,
+    Eq. E4–E5), bars grouped by NoA and coloured by HM as Fig. 4's; a case without the numbers
+    (an older folder, a diverged swim) has no bar."""
+    eff = [best_efficiency(c) for c in cases]
+    fig, axs = _figure(2, 1, (9, 6.5))
+    for ax, key in zip(axs[:, 0], ("energy_per_metre_J_m", "cost_of_transport")):
+        _bar_by_noa(ax, cases, [e[key] for e in eff], efficiency_label(key))
+        ax.set_ylim(bottom=0, top=1.3 * max(np.nanmax([e[key] for e in eff] + [0.0]), 1e-9))
+        ax.legend(fontsize=7, loc="upper left", ncol=4)
+    fig.suptitle("Efficiency of the best gait per case (the speed-optimised gaits of Fig. 4): electrical energy "
+                 "per metre travelled\nand cost of transport P̄_el/(m g U) over the reward window", fontsize=10)
+    _tick_note(fig)
+    return fig
+
+
+def efficiency_markdown(cases) -> list[str]:
+    """The efficiency section of summary.md: one row per case, from :func:`best_efficiency`."""
+    eff = [best_efficiency(c) for c in cases]
+    lines = [EFFICIENCY_HEADING, ""]
+    if not any(np.isfinite(v) for e in eff for v in e.values()):
+        return lines + ["Not recorded: these case records predate the efficiency metrics (docs/model.md §8).", ""]
+    lines += ["Window means of the best repeat's gait (docs/model.md §8): electrical power P̄_el = Joule loss P̄_J + "
+              "mechanical power P̄_act (Eq. E3), energy per metre P̄_el/U, cost of transport P̄_el/(m g U), "
+              "efficiency η = thrust power / P̄_el and its hydrodynamic factor η_prop = thrust power / P̄_act "
+              "(Eq. E6–E7). Figure: `figures/fig_efficiency.png`.", "",
+              "| NoA | K̂b | HM | P̄_el W | P̄_J W | P̄_act mW | J/m | cost of transport | thrust power µW | η | η_prop |",
+              "| " + " | ".join(["---"] * 11) + " |"]
+    for c, e in zip(cases, eff):
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | "
+                     f"{_fmt(e['electrical_power_W'])} | {_fmt(e['joule_power_W'])} | {_fmt(e['actuator_power_W'] * 1e3)} | "
+                     f"{_fmt(e['energy_per_metre_J_m'])} | {_fmt(e['cost_of_transport'])} | "
+                     f"{_fmt(e['thrust_power_W'] * 1e6)} | {_fmt(e['mechanical_efficiency'])} | "
+                     f"{_fmt(e['propulsive_efficiency'])} |")
+    return lines + [""]
+
+
 def fig5_wavelength(cases):
     """Fig. 5: body wavelength and waves per segment of every case's best gait, the paper's dashed."""
     S = [c["summary"] for c in cases]
@@ -325,6 +378,7 @@ FIGURES = {
     "fig6_thrust_torque.png": fig6_thrust_torque,
     "fig7_drag_distribution.png": fig7_drag_distribution,
     "learning_curves.png": learning_curves_figure,
+    "fig_efficiency.png": fig_efficiency,
 }
 
 
@@ -349,9 +403,9 @@ def _fmt(x, nd=3):
 
 def summary_markdown(out, cases, card=None) -> str:
     """``summary.md`` of a results folder: settings, headline numbers beside the paper's, the
-    balancing mechanisms, all cases, and last the claims scorecard (``card``, computed from
-    ``cases`` when not given).  The scorecard is the last section so that the sections above it
-    read as they did before it existed."""
+    balancing mechanisms, all cases, the claims scorecard (``card``, computed from ``cases`` when
+    not given) and last the efficiency of the best gaits.  Scorecard and efficiency come after the
+    rest so that the sections above them read as they did before they existed."""
     out = Path(out)
     try:
         settings = json.loads((out / "settings.json").read_text())["settings"]
@@ -418,6 +472,7 @@ def summary_markdown(out, cases, card=None) -> str:
               "The paper's conclusions C1–C8, measured on this sweep and graded by the rules of "
               "docs/scorecard.md (also in `scorecard.json` and `figures/scorecard.png`).", ""]
     lines += markdown_table(card) + [""]
+    lines += efficiency_markdown(cases)
     return "\n".join(lines)
 
 
