@@ -377,6 +377,24 @@ def test_objective_flags_that_do_not_fit_are_one_line(capsys):
         assert len(err) == 1 and "--power-" in err[0] and "needs --objective" in err[0]
 
 
+def test_optimize_with_a_power_objective_writes_it_and_the_gaits_cost(tmp_path, capsys):
+    from mubot_jax.cli import main
+
+    out = tmp_path / "best.json"
+    assert main(["optimize", "--method", "ephe", "--noa", "2", "--stiffness", "H", "--hm", "3", "--duration", "0.2",
+                 "--window", "0.1", "--steps", "1", "--rollouts", str(B_FD), "--elite", "4",
+                 "--objective", "power-weighted", "--power-weight", "1", "--out", str(out), "--quiet-compile"]) == 0
+    printed = capsys.readouterr().out
+    assert "objective: power-weighted" in printed and "P̄_el" in printed
+    doc = json.loads(out.read_text())
+    assert doc["objective"] == {"kind": "power-weighted", "weight": 1.0, "budget": 0.0}
+    g = mj.gait_from_dict(doc["gait"])
+    j = float(reward(model(), g, dataclasses.replace(TINY, objective=UNIT)))
+    assert doc["best_reward_m_s"] == pytest.approx(j, rel=1e-9)
+    a = analysis.analyze(model(), g, TINY)
+    assert doc["efficiency"]["electrical_power_W"] == pytest.approx(a["electrical_power_W"], rel=1e-12)
+
+
 # ---- the sweep report -----------------------------------------------------------------------------------
 
 

@@ -159,8 +159,11 @@ def run(args) -> int:
             efficiency = {k: a.get(k) for k in ("speed_sim_m_s", "electrical_power_W", "energy_per_metre_J_m",
                                                 "cost_of_transport", "mechanical_efficiency")}
             if not a.get("diverged"):
-                print(f"best gait: U {100 * a['speed_sim_m_s']:.3f} cm/s = {a['speed_sim_m_s'] / bl:.4f} BL/s, "
-                      f"P̄_el {a['electrical_power_W']:.4g} W, cost of transport {a['cost_of_transport']:.4g}")
+                # U of the re-simulated trajectory (docs/model.md §8), which can differ from the reward's
+                # in its heading average in a short, yawing swim
+                print(f"best gait, re-simulated: U {100 * a['speed_sim_m_s']:.3f} cm/s = "
+                      f"{a['speed_sim_m_s'] / bl:.4f} BL/s, P̄_el {a['electrical_power_W']:.4g} W, "
+                      f"cost of transport {a['cost_of_transport']:.4g}")
     else:
         print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s")
     print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
