@@ -27,7 +27,7 @@ DEFAULT_RESTARTS = EPHE_RESTARTS  #: independent searches of :func:`optimize_gai
 
 
 def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions, config: ephe.EPHEConfig, *,
-                power_weights=None):
+                amplitude_scale=None, power_weights=None):
     """One EPHE update (Eq. 16–17) of S independent searches, all S·M rollouts in one batched call.
 
     Args:
@@ -36,6 +36,9 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
       models: the model(s) of the rollouts: shared, or with length-S·M leaves (search-major,
         rollout-minor; :func:`~mubot_jax.physics.model.stack_models`).
       options: integration settings.  config: EPHE settings (M = ``config.rollouts``).
+      amplitude_scale: optional (S,) factor on each search's sampled amplitudes — a per-search voltage
+        cap ``amplitude_scale · config.amplitude_max`` (the cap is linear in Eq. 15's map, so this is
+        EPHE with that cap); None: every search uses ``config.amplitude_max``.
       power_weights: None (the rewards are ``options.objective``'s), or (S,) weights w_s in
         (m/s)/W, one per search: search s then maximises U − w_s·P̄_el (Eq. E8), all searches in
         the same two compiled kernels (:func:`~mubot_jax.physics.rollout.batch_speed_and_power`).
@@ -46,6 +49,7 @@ def ephe_update(states: ephe.EPHEState, keys, models: Model, options: SimOptions
     """
     z, gamma = ephe.batch_ask(states, keys, config)
     s_count, m_count, dim = z.shape
+    gamma = ephe.scale_amplitudes(gamma, amplitude_scale, config.noa)
     gaits = vector_to_gait(gamma.reshape(s_count * m_count, dim))
     if power_weights is None:
         rewards = batch_rewards(models, gaits, options).reshape(s_count, m_count)
