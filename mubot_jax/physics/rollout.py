@@ -206,7 +206,8 @@ def reward(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: 
 
     Returns:
       A scalar, m/s (signed: negative is swimming backwards; NaN if the rollout diverged).  Model,
-      gait and state leaves are computed in the default float dtype.
+      gait and state leaves are computed in the default float dtype.  With a power objective
+      (``options.objective``, :class:`Objective`) it is that objective's J = U − cost, m/s.
 
     Differentiable w.r.t. ``model`` (every non-static field), ``gait`` and ``state`` with
     ``jax.grad`` / ``jax.value_and_grad``: the gradient runs the batched discrete adjoint (the
@@ -284,7 +285,8 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
       shard: split the batch over the local devices when there are several.
 
     Returns:
-      Shape (B,), m/s; NaN marks a rollout that diverged.
+      Shape (B,), m/s; NaN marks a rollout that diverged.  ``options.objective``'s J when it is a
+      power objective (:class:`Objective`; :func:`batch_speed_and_power` gives U and P̄_el apart).
 
     With ``shard`` and more than one local device (GPUs, or host CPU devices made with
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, which the CLI sets), the batch is
