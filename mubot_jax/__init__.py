@@ -37,7 +37,7 @@ _EXPORTS = {
     "vector_to_gait": ".physics.gait", "voltages": ".physics.gait",
     "Model": ".physics.model", "stack_models": ".physics.model",
     "optimize_codesign": ".optimise.codesign",
-    "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
+    "Objective": ".physics.rollout", "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
     "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",
     "simulate": ".physics.rollout",
     "HYDRO_PRESETS": ".study.protocol", "STIFFNESS_PRESETS_NMM": ".study.protocol", "make_model": ".study.protocol",

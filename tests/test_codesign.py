@@ -203,6 +203,7 @@ BAD = [
      "--design-bounds", "joint_stiffness=1e-4:2e-3"],
     ["--design-bounds", "fin_length=0.01:0.02"],
     ["--codesign", "fin_length", "--method", "ephe"],
+    ["--codesign", "fin_length", "--objective", "power-weighted"],
     ["--codesign", "fin_length", "--design-lr", "-1"],
 ]
 

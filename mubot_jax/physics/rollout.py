@@ -39,8 +39,8 @@ from .integrate import get_step
 from .model import Model
 # The swim's definitions live in .swim (the adjoint needs them too); re-exported here, where the
 # public API has always named them.
-from .swim import (SimOptions, State, batch_axes, centre_of_mass, forward_speed, initial_state,  # noqa: F401
-                   link_frames, rest_state, unstack, vector_field)
+from .swim import (Objective, SimOptions, State, batch_axes, centre_of_mass, electrical_power,  # noqa: F401
+                   forward_speed, initial_state, link_frames, rest_state, unstack, vector_field)
 
 
 @jax.tree_util.register_dataclass
@@ -94,15 +94,30 @@ def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None =
     y = _advance(f, step, y0, 0.0, dt, n1) if n1 > 0 else y0
     com0 = centre_of_mass(params.links, y[0])
 
-    def body(i, carry):
-        y, hc, hs = carry
-        y = step(f, (n1 + i) * dt, y, dt)
-        return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2])
-
     zero = jnp.zeros_like(y0[0][0])
-    y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
+    objective = options.objective
+    if not objective.needs_power:  # the paper's reward: exactly the kernel it always compiled
+        def body(i, carry):
+            y, hc, hs = carry
+            y = step(f, (n1 + i) * dt, y, dt)
+            return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2])
+
+        y, hc, hs = jax.lax.fori_loop(0, options.n_window, body, (y, zero, zero))
+        com1 = centre_of_mass(params.links, y[0])
+        return forward_speed(com0, com1, hc, hs, options.window)
+
+    def body_power(i, carry):
+        # P_el at the state *before* the step: the window's left Riemann sum over [T − window, T),
+        # the mean that study.analysis takes over the stored samples (Eq. E2)
+        y, hc, hs, pw = carry
+        t = (n1 + i) * dt
+        pw = pw + electrical_power(model, gait, t, y[1][3:])
+        y = step(f, t, y, dt)
+        return y, hc + jnp.cos(y[0][2]), hs + jnp.sin(y[0][2]), pw
+
+    y, hc, hs, pw = jax.lax.fori_loop(0, options.n_window, body_power, (y, zero, zero, zero))
     com1 = centre_of_mass(params.links, y[0])
-    return forward_speed(com0, com1, hc, hs, options.window)
+    return objective.value(forward_speed(com0, com1, hc, hs, options.window), pw / options.n_window)
 
 
 def check_swimmer(model, gait, options) -> None:
@@ -191,7 +206,8 @@ def reward(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: 
 
     Returns:
       A scalar, m/s (signed: negative is swimming backwards; NaN if the rollout diverged).  Model,
-      gait and state leaves are computed in the default float dtype.
+      gait and state leaves are computed in the default float dtype.  With a power objective
+      (``options.objective``, :class:`Objective`) it is that objective's J = U − cost, m/s.
 
     Differentiable w.r.t. ``model`` (every non-static field), ``gait`` and ``state`` with
     ``jax.grad`` / ``jax.value_and_grad``: the gradient runs the batched discrete adjoint (the
@@ -269,7 +285,8 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
       shard: split the batch over the local devices when there are several.
 
     Returns:
-      Shape (B,), m/s; NaN marks a rollout that diverged.
+      Shape (B,), m/s; NaN marks a rollout that diverged.  ``options.objective``'s J when it is a
+      power objective (:class:`Objective`; :func:`batch_speed_and_power` gives U and P̄_el apart).
 
     With ``shard`` and more than one local device (GPUs, or host CPU devices made with
     ``XLA_FLAGS=--xla_force_host_platform_device_count=N``, which the CLI sets), the batch is
@@ -308,3 +325,19 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
 def _batch_call(options, model, gaits):
     shared = tuple(np.ndim(x) == 0 for x in jax.tree_util.tree_leaves(model))
     return _differentiable_batch_rewards(options, shared, model, gaits)
+
+
+def batch_speed_and_power(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *, shard: bool = True):
+    """Speeds U (B,) m/s and window-mean electrical powers P̄_el (B,) W of a batch of gaits.
+
+    Two :func:`batch_rewards` calls whatever ``options.objective`` is: the speed objective (the
+    paper's kernel) and the power-weighted one with w = 1 (m/s)/W, J₁ = U − P̄_el (Eq. E8), so
+    P̄_el = U − J₁.  Two compiled kernels serve every power weight: J = U − w·P̄_el for any w is
+    then a host-side combination (what :func:`mubot_jax.study.pareto.pareto_front` needs, where a
+    static weight per search would compile once per weight).  Arguments as :func:`batch_rewards`.
+    """
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
+    speed = batch_rewards(model, gaits, dataclasses.replace(options, objective=Objective()), shard=shard)
+    unit = dataclasses.replace(options, objective=Objective("power-weighted", weight=1.0))
+    return speed, speed - batch_rewards(model, gaits, unit, shard=shard)
