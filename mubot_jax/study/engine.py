@@ -30,10 +30,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..optimise import ephe
+from ..optimise.gait_space import check_seed
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, vector_to_gait
 from ..physics.model import Model, stack_models
-from ..physics.rollout import batch_rewards
+from ..physics.integrate import check_resolution
+from ..physics.rollout import SimOptions, batch_rewards
 from ..xla import watch_compiles
 from .analysis import analyze
 from .io import DamagedFile, atomic_write_bytes, atomic_write_json, is_own_bookkeeping, read_json
@@ -65,6 +67,34 @@ class Point:
     model: Model
     stream: int
     amplitude_max: float | None = None
+
+
+class Protocol:
+    """The optimisation protocol of a study's settings (a mixin of the sweep's and explore's
+    frozen settings dataclasses, which declare the fields: repeats, updates, rollouts, elite,
+    duration, window, dt, seed, amplitude_max, frequency_min, frequency_max, sigma_floor,
+    negative_rewards): the swim options and EPHE configuration it implies, and their checks."""
+
+    def options(self) -> SimOptions:
+        return SimOptions(dt=self.dt, duration=self.duration, window=self.window)
+
+    def ephe_config(self, noa: int) -> ephe.EPHEConfig:
+        return ephe.EPHEConfig(noa=noa, rollouts=self.rollouts, elite=self.elite,
+                               amplitude_max=self.amplitude_max, frequency_min=self.frequency_min,
+                               frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
+                               negative_rewards=self.negative_rewards)
+
+    def check_protocol(self, noa: int) -> None:
+        """ValueError naming the field for counts that are not integers >= 1, a bad seed, EPHE
+        bounds, swim times, or a drive the step cannot resolve; normalises the seed."""
+        for name in ("repeats", "updates", "rollouts", "elite"):
+            v = getattr(self, name)
+            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
+        object.__setattr__(self, "seed", check_seed(self.seed))
+        self.ephe_config(noa)  # validates rollouts/elite/bounds
+        self.options()  # validates duration/window/dt
+        check_resolution(self.frequency_max, self.dt, "frequency_max")
 
 
 # ---- settings ----------------------------------------------------------------------------------

@@ -41,9 +41,6 @@ import numpy as np
 
 from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
 from ..optimise import ephe
-from ..optimise.gait_space import check_seed
-from ..physics.integrate import check_resolution
-from ..physics.rollout import SimOptions
 from . import engine
 from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, format_value, grid_size, parse_grid
 from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
@@ -79,7 +76,7 @@ def _grid_tuple(grid) -> tuple:
 
 
 @dataclasses.dataclass(frozen=True)
-class ExploreSettings:
+class ExploreSettings(engine.Protocol):
     """Everything that determines an explore study's results (stored as ``settings.json``).
 
     grid: the axes ``((name, values), …)`` (or ``NAME=SPEC`` strings, or a dict): names from
@@ -109,17 +106,10 @@ class ExploreSettings:
 
     def __post_init__(self):
         object.__setattr__(self, "grid", _grid_tuple(self.grid))
-        for name in ("repeats", "updates", "rollouts", "elite"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        object.__setattr__(self, "seed", check_seed(self.seed))
         if self.pressure_planes not in PRESSURE_PLANES:
             raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {self.pressure_planes!r}")
         object.__setattr__(self, "stiffness_scale", parse_stiffness_scale(self.stiffness_scale))
-        self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
-        self.options()  # validates duration/window/dt
-        check_resolution(self.frequency_max, self.dt, "frequency_max")
+        self.check_protocol(self.noa[0])
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "ExploreSettings":
@@ -133,16 +123,7 @@ class ExploreSettings:
         base.update(overrides)
         return cls(**base)
 
-    # ---- the engine's protocol interface ----------------------------------------------------------
-    def options(self) -> SimOptions:
-        return SimOptions(dt=self.dt, duration=self.duration, window=self.window)
-
-    def ephe_config(self, noa: int) -> ephe.EPHEConfig:
-        return ephe.EPHEConfig(noa=noa, rollouts=self.rollouts, elite=self.elite,
-                               amplitude_max=self.amplitude_max, frequency_min=self.frequency_min,
-                               frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
-                               negative_rewards=self.negative_rewards)
-
+    # ---- the grid ------------------------------------------------------------------------------------
     @property
     def axes(self) -> dict:
         return dict(self.grid)

@@ -30,9 +30,6 @@ import numpy as np
 
 from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
 from ..optimise import ephe
-from ..optimise.gait_space import check_seed
-from ..physics.integrate import check_resolution
-from ..physics.rollout import SimOptions
 from . import engine
 from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS, settings_hash
 from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
@@ -50,7 +47,7 @@ LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "
 
 
 @dataclasses.dataclass(frozen=True)
-class SweepSettings:
+class SweepSettings(engine.Protocol):
     """Everything that determines a sweep's results (stored as ``settings.json``)."""
 
     noa: tuple = NOA_ORDER
@@ -99,11 +96,7 @@ class SweepSettings:
         if not hm or len(set(hm)) != len(hm):
             raise ValueError(f"hm must be distinct, got {self.hm!r}")
         object.__setattr__(self, "hm", tuple(hm))
-        for name in ("repeats", "updates", "rollouts", "elite"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        object.__setattr__(self, "seed", check_seed(self.seed))
+        self.check_protocol(self.noa[0])  # counts, seed, EPHE bounds, swim times, the drive's resolution
         if not (isinstance(self.resistance, (int, float)) and math.isfinite(self.resistance) and self.resistance > 0):
             raise ValueError(f"resistance must be a finite number of ohms > 0, got {self.resistance!r}")
         if self.pressure_planes not in PRESSURE_PLANES:
@@ -114,9 +107,6 @@ class SweepSettings:
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= (0 if name != "ar" else 1e-9)):
                 raise ValueError(f"{name} must be a finite number {'> 0' if name == 'ar' else '>= 0'}, got {v!r}")
             object.__setattr__(self, name, float(v))
-        self.ephe_config(self.noa[0])  # validates rollouts/elite/bounds
-        self.options()  # validates duration/window/dt
-        check_resolution(self.frequency_max, self.dt, "frequency_max")
 
     @classmethod
     def quick(cls, **overrides) -> "SweepSettings":
@@ -125,15 +115,6 @@ class SweepSettings:
                     elite=4, duration=1.0, window=0.5)
         base.update(overrides)
         return cls(**base)
-
-    def options(self) -> SimOptions:
-        return SimOptions(dt=self.dt, duration=self.duration, window=self.window)
-
-    def ephe_config(self, noa: int) -> ephe.EPHEConfig:
-        return ephe.EPHEConfig(noa=noa, rollouts=self.rollouts, elite=self.elite,
-                               amplitude_max=self.amplitude_max, frequency_min=self.frequency_min,
-                               frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
-                               negative_rewards=self.negative_rewards)
 
     def cases(self):
         return [(s, h) for s in self.stiffness for h in self.hm]
