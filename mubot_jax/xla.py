@@ -36,6 +36,7 @@ from __future__ import annotations
 import contextlib
 import functools
 import os
+import re
 import sys
 import time
 from pathlib import Path
@@ -67,6 +68,40 @@ def materialize(tree):
     Differentiable and vmappable (``jax.lax.optimization_barrier``).
     """
     return jax.lax.optimization_barrier(tree)
+
+
+# ---- reading the compiled program -------------------------------------------------------------
+
+#: top-level HLO ops that run no kernel of their own: they name, group or alias buffers
+_NOT_KERNELS = frozenset({"parameter", "get-tuple-element", "tuple", "constant", "bitcast", "opt-barrier"})
+
+_COMPUTATION = re.compile(r"^(?:ENTRY )?%(\S+) .*\{$")
+_INSTRUCTION = re.compile(r"^(?:ROOT )?%\S+ = .*? ([a-z][a-z0-9-]*)\(")
+_WHILE_BODY = re.compile(r" while\(.*?body=%([\w.-]+)")
+
+
+def loop_kernels(hlo_text: str) -> list[int]:
+    """Kernels per iteration of each ``while`` loop in an optimised HLO module's text
+    (``jitted.lower(...).compile().as_text()``), in the order the loops appear.
+
+    A kernel is a top-level instruction of the loop body that runs code of its own: a fusion, or an
+    op XLA left unfused (an add, a copy, a cosine); parameters, tuples, their elements, constants,
+    bitcasts and optimisation barriers only name buffers.  On XLA:CPU each kernel costs ~1 µs
+    however little it computes, which is what bounds this model's step (docs/performance.md), so a
+    test guards the count of the rollout's loops (one RK4 step per iteration).
+    """
+    bodies, current = {}, None
+    for line in hlo_text.splitlines():
+        match = _COMPUTATION.match(line)
+        if match:
+            current = bodies.setdefault(match.group(1), [])
+        elif line.startswith("}"):
+            current = None
+        elif current is not None:
+            op = _INSTRUCTION.match(line.strip())
+            if op and op.group(1) not in _NOT_KERNELS:
+                current.append(op.group(1))
+    return [len(bodies[name]) for name in _WHILE_BODY.findall(hlo_text)]
 
 
 # ---- compile notices -------------------------------------------------------------------------

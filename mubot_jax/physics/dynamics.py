@@ -66,12 +66,18 @@ def step_params(model: Model, gait: Gait) -> StepParams:
     )
 
 
-def joint_torques(params: StepParams, t, phi, phid):
+def drive_phase_trig(params: StepParams, t):
+    """(sin 2πft, cos 2πft) of the drive (Eq. 14)."""
+    return jnp.sin(params.omega_drive * t), jnp.cos(params.omega_drive * t)
+
+
+def joint_torques(params: StepParams, t, phi, phid, drive=None):
     """Generalised joint forces τ_j = spring (Eq. 11–12) + actuator (Eq. 1, 14), j = 1..NoA+1.
 
+    ``drive``: :func:`drive_phase_trig` of ``t`` if already computed.
     Returns (total, spring, actuator) tuples; the fin joint has no actuator.
     """
-    st, ct = jnp.sin(params.omega_drive * t), jnp.cos(params.omega_drive * t)
+    st, ct = drive_phase_trig(params, t) if drive is None else drive
     spring = tuple(-k * p for k, p in zip(params.stiffness, phi))
     act = tuple(
         a * st + b * ct - params.emf_damping * rate
@@ -93,12 +99,20 @@ class LinkKinematics:
     sin: tuple  # sin φ_j
 
 
-def link_velocities(links: LinkConstants, qd_base_body, phi, phid) -> LinkKinematics:
-    """Outward pass: V_i from the head's body-frame velocity and joint rates."""
+def joint_trig(phi):
+    """(cos φ_j …), (sin φ_j …) of the joint angles."""
+    return tuple(jnp.cos(p) for p in phi), tuple(jnp.sin(p) for p in phi)
+
+
+def link_velocities(links: LinkConstants, qd_base_body, phi, phid, trig=None) -> LinkKinematics:
+    """Outward pass: V_i from the head's body-frame velocity and joint rates.
+
+    ``trig``: :func:`joint_trig` of ``phi`` if already computed."""
     w, u, v = qd_base_body
     om, us, vs, cs, ss = [w], [u], [v], [], []
+    cos_phi, sin_phi = joint_trig(phi) if trig is None else trig
     for j in range(len(phi)):
-        c, s = jnp.cos(phi[j]), jnp.sin(phi[j])
+        c, s = cos_phi[j], sin_phi[j]
         length = links.length[j]
         vy = v + w * length  # velocity of the joint point, parent frame
         u, v = c * u + s * vy, -s * u + c * vy  # rotate into the child frame
@@ -125,9 +139,11 @@ def fluid_wrenches(links: LinkConstants, kin: LinkKinematics):
     return pressure, friction, drag
 
 
-def base_body_velocity(psi, xd, yd, psid):
-    """Head spatial velocity (ω, u, v) in the head frame from world rates (docs/model.md §2)."""
-    c, s = jnp.cos(psi), jnp.sin(psi)
+def base_body_velocity(psi, xd, yd, psid, trig=None):
+    """Head spatial velocity (ω, u, v) in the head frame from world rates (docs/model.md §2).
+
+    ``trig``: (cos ψ, sin ψ) if already computed."""
+    c, s = (jnp.cos(psi), jnp.sin(psi)) if trig is None else trig
     # e_0 = (−cos ψ, −sin ψ),  n_0 = ẑ × e_0 = (sin ψ, −cos ψ)
     return (psid, -c * xd - s * yd, s * xd - c * yd), (c, s)
 
@@ -250,13 +266,21 @@ def accelerations_with_details(params: StepParams, t, q, qd) -> tuple[tuple, Acc
     links = params.links
     psi = q[2]
     phi, phid = q[3:], qd[3:]
-    base_v, (cpsi, spsi) = base_body_velocity(psi, qd[0], qd[1], qd[2])
-    # Materialisation points (see mubot_jax.xla.materialize): link velocities and transforms, then
-    # the external wrenches and joint torques, are each computed once per stage and stored.
-    kin, base_v, cpsi, spsi = materialize((link_velocities(links, base_v, phi, phid), base_v, cpsi, spsi))
+    # Materialisation points (see mubot_jax.xla.materialize).  First every sine and cosine of the
+    # stage, each in a kernel of its own: stored with the velocities below, each trig function was
+    # re-evaluated inside every velocity kernel downstream of it (3x the model's count per step).
+    trig_psi, trig_phi, drive = materialize(((jnp.cos(psi), jnp.sin(psi)), joint_trig(phi),
+                                             drive_phase_trig(params, t)))
+    base_v, (cpsi, spsi) = base_body_velocity(psi, qd[0], qd[1], qd[2], trig_psi)
+    # Then the link velocities, computed once per stage and stored: every later pass reads them.
+    kin, base_v = materialize((link_velocities(links, base_v, phi, phid, trig_phi), base_v))
     pressure, friction, drag = fluid_wrenches(links, kin)
     f_ext = [tuple(p + f + d for p, f, d in zip(pr, fr, dr)) for pr, fr, dr in zip(pressure, friction, drag)]
-    tau, spring, act = joint_torques(params, t, phi, phid)
+    tau, spring, act = joint_torques(params, t, phi, phid, drive)
+    # Of the external wrenches only the leaf link's is read by many kernels (every output of the
+    # first inward step).  Each other link's wrench and each joint torque is read by the one
+    # kernel of the inward step that adds it in, so it stays fused there: a stored value costs a
+    # kernel (~1 µs on XLA:CPU) and saves nothing when it has one reader.
     f_ext, tau = materialize((f_ext, tau))
     acc, phidd = articulated_body(links, kin, tau, f_ext)
     al0, ae0, an0 = acc[0]
