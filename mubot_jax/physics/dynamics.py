@@ -277,10 +277,9 @@ def accelerations_with_details(params: StepParams, t, q, qd) -> tuple[tuple, Acc
     pressure, friction, drag = fluid_wrenches(links, kin)
     f_ext = [tuple(p + f + d for p, f, d in zip(pr, fr, dr)) for pr, fr, dr in zip(pressure, friction, drag)]
     tau, spring, act = joint_torques(params, t, phi, phid, drive)
-    # Of the external wrenches only the leaf link's is read by many kernels (every output of the
-    # first inward step).  Each other link's wrench and each joint torque is read by the one
-    # kernel of the inward step that adds it in, so it stays fused there: a stored value costs a
-    # kernel (~1 µs on XLA:CPU) and saves nothing when it has one reader.
+    # The external wrenches and joint torques, stored once per stage.  Most have one reader (the
+    # inward step that adds them in) and would cost no duplication fused there, 13 % fewer kernels
+    # per step; but the rewards then change in the last bits (docs/performance.md, Finding 3).
     f_ext, tau = materialize((f_ext, tau))
     acc, phidd = articulated_body(links, kin, tau, f_ext)
     al0, ae0, an0 = acc[0]
