@@ -91,13 +91,12 @@ def grid_from_args(args) -> tuple:
 def _check_size(grid, args, preset) -> None:
     """Refuse, before JAX loads, a study this machine cannot finish or hold (the estimate said)."""
     from .. import defaults as _d
-    from ..study.grid import grid_size
+    from ..study.grid import QUICK_PROTOCOL, grid_size
 
-    quick = preset == "quick"
-    repeats = args.repeats or (2 if quick else _d.SWEEP_REPEATS)
-    updates = args.updates or (2 if quick else _d.DEFAULT_UPDATES)
-    rollouts = args.rollouts or (8 if quick else _d.DEFAULT_ROLLOUTS)
-    duration, dt = args.duration or (1.0 if quick else _d.DURATION), args.dt or _d.DT
+    base = {"repeats": _d.SWEEP_REPEATS, "updates": _d.DEFAULT_UPDATES, "rollouts": _d.DEFAULT_ROLLOUTS,
+            "duration": _d.DURATION, **(QUICK_PROTOCOL if preset == "quick" else {})}
+    repeats, updates, rollouts, duration = (getattr(args, k) or base[k] for k in ("repeats", "updates", "rollouts", "duration"))
+    dt = args.dt or _d.DT
     if dt <= 0 or duration <= 0:
         return  # the settings refuse these with their own message
     points = grid_size(grid)
@@ -107,10 +106,11 @@ def _check_size(grid, args, preset) -> None:
                memory_bytes=per_group * repeats * rollouts * 4096.0)
 
 
-def settings_from_args(args):
+def settings_from_args(args, grid, preset):
+    """The :class:`~mubot_jax.study.explore.ExploreSettings` of the arguments (``grid``, ``preset``:
+    :func:`grid_from_args`'s)."""
     from ..study.explore import ExploreSettings
 
-    grid, preset = grid_from_args(args)
     fields = {}
     for name in ("repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
                  "stiffness_scale", "pressure_planes"):
@@ -130,11 +130,11 @@ def run(args) -> int:
     _check_size(grid, args, preset)
     if args.stop_after_updates is not None and args.stop_after_updates < 0:
         raise UsageError("--stop-after-updates must be >= 0")
-    from ..study.explore import load_points, run_explore
+    from ..study.explore import run_explore
     from ..study.explore_figures import summary_markdown, write_figures
     from ..study.io import atomic_write_bytes
 
-    settings = settings_from_args(args)
+    settings = settings_from_args(args, grid, preset)
     if args.out is None:
         args.out = QUICK_OUT if preset == "quick" else DEFAULT_OUT
     res = run_explore(settings, args.out, progress=not args.no_progress, stop_after_updates=args.stop_after_updates)
@@ -146,7 +146,7 @@ def run(args) -> int:
               f"diverged or was invalid; try a smaller --dt or a lower --amplitude-max); see {args.out}/results.csv",
               file=sys.stderr)
         return 1
-    records = load_points(args.out)
+    records = res["records"]
     figures = write_figures(args.out, records, settings.grid)
     from pathlib import Path
 

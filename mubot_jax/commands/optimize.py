@@ -227,6 +227,7 @@ def run(args) -> int:
         print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s")
     print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
           f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase_cycles'])}] cycles")
+    doc = None
     if args.out is not None:
         doc = {
             "method": args.method, "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
@@ -240,10 +241,17 @@ def run(args) -> int:
         if objective.needs_power:  # the speed objective's file keeps its old fields only
             doc["objective"] = objective_fields
             doc["efficiency"] = efficiency
+    return _finish(args.out, doc, best)
+
+
+def _finish(out, doc, best) -> int:
+    """Write the run's JSON (when ``--out`` was given) and the exit code: 1 when no finite reward
+    was found."""
+    if out is not None:
         from ..study.io import atomic_write_json
 
-        atomic_write_json(args.out, doc)
-        print(f"wrote {args.out}")
+        atomic_write_json(out, doc)
+        print(f"wrote {out}")
     if not math.isfinite(best):
         print("mubot-jax optimize: error: no finite reward was found", file=sys.stderr)
         return 1
@@ -279,9 +287,8 @@ def _run_codesign(args, model, labels, options, key, bounds) -> int:
     gd = gait_to_dict(res.best_gait)
     print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
           f"Ψ [{', '.join(f'{p:.3f}' for p in gd['phase_cycles'])}] cycles")
+    doc = None
     if args.out is not None:
-        from ..study.io import atomic_write_json
-
         doc = {
             "method": "codesign", "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
             "ca": float(model.ca), "cp": float(model.cp), "cf": float(model.cf), "cd": float(model.cd),
@@ -300,9 +307,4 @@ def _run_codesign(args, model, labels, options, key, bounds) -> int:
             "design_curves": {n: res.design_curves[:, :, i] for i, n in enumerate(space.names)},
             "n_swims": res.n_swims, "n_nan_gradients": res.n_nan, "wall_s": res.wall,
         }
-        atomic_write_json(args.out, doc)
-        print(f"wrote {args.out}")
-    if not math.isfinite(best):
-        print("mubot-jax optimize: error: no finite reward was found", file=sys.stderr)
-        return 1
-    return 0
+    return _finish(args.out, doc, best)

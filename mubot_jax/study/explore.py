@@ -37,12 +37,11 @@ import time
 from pathlib import Path
 
 import jax.numpy as jnp
-import numpy as np
 
 from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
 from ..optimise import ephe
 from . import engine
-from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, format_value, grid_size, parse_grid
+from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, QUICK_PROTOCOL, format_value, grid_size, parse_grid
 from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
 from .protocol import (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, PRESSURE_PLANES,
                        STIFFNESS_ORDER, STIFFNESS_PRESETS_NMM, make_model,
@@ -119,7 +118,7 @@ class ExploreSettings(engine.Protocol):
             raise ValueError(f"unknown explore preset {name!r}; known: {', '.join(PRESETS)}")
         base = dict(grid=PRESETS[name])
         if name == "quick":
-            base.update(repeats=2, updates=2, rollouts=8, elite=4, duration=1.0, window=0.5)
+            base.update(QUICK_PROTOCOL)
         base.update(overrides)
         return cls(**base)
 
@@ -283,25 +282,27 @@ def _finished_record(settings) -> dict:
     return {"settings_hash": engine.settings_hash(settings.to_dict()), "analysis_version": ANALYSIS_VERSION}
 
 
-def _is_finished(out: Path, settings) -> bool:
+def _finished_records(out: Path, settings):
+    """The point records of a study finished in ``out`` with ``settings`` by this analysis version,
+    or None when it is not (or a record is damaged: then it is re-analysed)."""
     try:
         rec = json.loads((out / FINISHED_FILE).read_text())
     except (OSError, ValueError):
-        return False
+        return None
     if rec != _finished_record(settings) or not (out / "results.csv").is_file():
-        return False
+        return None
     try:
-        load_points(out)
+        return load_points(out)
     except (DamagedFile, OSError):
-        return False
-    return True
+        return None
 
 
 def run_explore(settings: ExploreSettings, out="results/explore", *, progress: bool = True,
                 stop_after_updates: int | None = None, callback=None, log="stderr") -> dict:
     """Run (or continue) an explore study into ``out``.  Returns a dict: ``complete``, ``points``
-    (count), ``rows``, ``rollouts`` (run in this call), ``wall_s``, ``rollouts_per_s`` and
-    ``no_result`` (names of points none of whose repeats has a finite speed).  Figures:
+    (count), ``rows``, ``rollouts`` (run in this call), ``wall_s``, ``rollouts_per_s``,
+    ``no_result`` (names of points none of whose repeats has a finite speed) and ``records`` (the
+    point records, as :func:`load_points` reads them back).  Figures:
     :func:`mubot_jax.study.explore_figures.write_figures`.  Arguments as
     :func:`~mubot_jax.study.sweep.run_sweep`'s."""
     if log == "stderr":
@@ -318,10 +319,10 @@ def run_explore(settings: ExploreSettings, out="results/explore", *, progress: b
                                                  stop_after_updates=stop_after_updates, callback=callback, log=log)
         if stopped:
             return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-        if n_roll == 0 and _is_finished(out, settings):
+        records = _finished_records(out, settings) if n_roll == 0 else None
+        if records is not None:
             if log is not None:
                 print(f"explore study already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
-            records = load_points(out)
             return _result(records, 0, time.perf_counter() - t0, 0.0)
         records, rows = [], []
         max_noa = max(settings.noa)
@@ -351,7 +352,7 @@ def _result(records, n_roll, wall, rate) -> dict:
     no_result = [r["point"]["name"] for r in records if r["summary"]["speed_cm_s"] is None
                  or not math.isfinite(r["summary"]["speed_cm_s"])]
     return {"complete": True, "points": len(records), "rows": sum(len(r["repeats"]) for r in records),
-            "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "no_result": no_result}
+            "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "no_result": no_result, "records": records}
 
 
 def best_point(records) -> dict:
@@ -360,8 +361,3 @@ def best_point(records) -> dict:
     if not ok:
         raise ValueError("no point has a valid result")
     return max(ok, key=lambda r: r["summary"]["speed_cm_s"])
-
-
-def rows_array(records, key: str) -> np.ndarray:
-    """``summary[key]`` of every record as a float array (NaN where missing)."""
-    return np.array([_nan(r["summary"].get(key)) for r in records], dtype=float)

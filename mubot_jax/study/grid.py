@@ -56,6 +56,9 @@ SWEEP_GRID_SPECS = ("noa=2,4,6", "stiffness=H,M,L", "hm=HM-1,HM-2,HM-3,HM-4")
 #: a smoke run (< 1 min)
 QUICK_GRID_SPECS = ("noa=2", "stiffness=0.03125:0.0625:3", "hm=HM-4")
 PRESETS = {"stiffness": DEFAULT_GRID_SPECS, "sweep": SWEEP_GRID_SPECS, "quick": QUICK_GRID_SPECS}
+#: the protocol of the quick preset (2 repeats × 2 updates × 8 rollouts, 1 s swims): the settings'
+#: and the command line's work estimate read it here
+QUICK_PROTOCOL = {"repeats": 2, "updates": 2, "rollouts": 8, "elite": 4, "duration": 1.0, "window": 0.5}
 
 
 def _number(text: str, name: str) -> float:
