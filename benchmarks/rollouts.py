@@ -23,6 +23,9 @@ def main() -> None:
     p.add_argument("--repeats", type=int, default=3)
     p.add_argument("--devices", type=int, default=os.cpu_count(), help="host CPU devices to shard over")
     p.add_argument("--dt", type=float, default=None, help="time step (default: SimOptions' default)")
+    p.add_argument("--kernels", action="store_true",
+                   help="also count the kernels per RK4 step of the compiled reward (xla.loop_kernels; one extra "
+                        "compile per NoA at batch 4: the count does not depend on the batch)")
     p.add_argument("--stacked", action="store_true",
                    help="sweep-shaped batches: one model per rollout, cycling through the 12 Table I cases of the NoA")
     args = p.parse_args()
@@ -47,6 +50,12 @@ def main() -> None:
     rng = np.random.default_rng(0)
     for noa in [int(x) for x in args.noa.split(",")]:
         cases = [mj.make_model(noa, k, hm) for k in "HML" for hm in mj.HYDRO_PRESETS]
+        if args.kernels:
+            from mubot_jax.physics.rollout import batched_reward_kernel
+            from mubot_jax.xla import loop_kernels
+
+            hlo = batched_reward_kernel.lower(cases[3], random_gaits(np.random.default_rng(1), 4, noa), opts).compile().as_text()
+            print(f"NoA {noa}: kernels per RK4 step (the reward's two time loops) {loop_kernels(hlo)}", flush=True)
         for batch in [int(x) for x in args.batch.split(",")]:
             model = mj.stack_models([cases[i % 12] for i in range(batch)]) if args.stacked else cases[3]
 
