@@ -9,7 +9,8 @@ window, divided by the window), integrated by :func:`reward_scan` in one of thre
   pass stores every state (``N × 2(NoA+4)`` scalars: 96 kB for a 6 s swim at NoA 4).  The backward
   pass (a ``jax.custom_vjp``) works through the swim in blocks of ``block`` steps (default
   :data:`ADJOINT_BLOCK`), latest first: for each block it computes the step Jacobians
-  ``J_i = ∂y_{i+1}/∂y_i`` in one vmapped forward-mode call, runs the adjoint recursion
+  ``J_i = ∂y_{i+1}/∂y_i`` in one vmapped forward-mode call (all but the two columns of the head's
+  position, which are unit vectors: no step reads the position), runs the adjoint recursion
   ``λ_i = ȳ_i + J_iᵀ λ_{i+1}`` (a ``d × d`` matrix–vector product per step), then pulls the block's
   ``λ``'s back to the step parameters in one vmapped reverse-mode call.  It is the exact derivative
   of the discrete (RK4) map, like ordinary autodiff, only arranged so that the expensive work runs
@@ -55,10 +56,12 @@ from .swim import (SimOptions, State, batch_axes, centre_of_mass, electrical_pow
                    vector_field)
 
 #: Steps per block of the ``"adjoint"`` backward pass (one vmapped Jacobian call per block).
-#: Measured with benchmarks/grad_cost.py (NoA 4, 6 s swim, float32, 2-core CPU): gradient ÷
-#: forward 2.2 at one rollout and about 6 at 12, with 64 → 512 steps per block within ±10 % of
-#: that; 256 keeps one block's Jacobians and batched intermediates to about 3 MB per rollout.
-ADJOINT_BLOCK = 256
+#: The batched Jacobian and parameter passes are bound by memory traffic, not by kernel count: at
+#: batch 12 (NoA 4, 6 s swim, float32, 2-core CPU) blocks of 64 ran the Jacobian pass in 342 ms
+#: instead of 414 ms and the parameter pass in 130 ms instead of 205 ms compared with blocks of 256
+#: (one block's batched intermediates stay in cache), and need a quarter of the memory
+#: (docs/gradients.md).
+ADJOINT_BLOCK = 64
 
 #: XLA:CPU runs a loop body sequentially, without thread-pool hand-offs, only when every buffer the
 #: body touches is at most this many bytes (``ThunkExecutor``'s ``execute_sequential_buffer_threshold``,
@@ -66,6 +69,10 @@ ADJOINT_BLOCK = 256
 #: the thread pool and a loop runs about 4x slower, so the forward pass of the adjoint stores the
 #: states in inner chunks small enough to stay under it.
 _SEQUENTIAL_BUFFER_BYTES = 512
+
+#: Leading state entries (the head's x, y) that no step reads: their columns of a step Jacobian are
+#: unit vectors, known without differentiating (``_trajectory_bwd``).
+_FIXED_COLUMNS = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -213,17 +220,28 @@ def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
     def flat_step(pt, v, t):
         return _ravel_state(step(vector_field(pt), t, _unravel_state(v, nq), dt))
 
+    # The step does not read the position (x, y) of the head (state entries 0, 1; translation
+    # invariance, dynamics.accelerations), so those two columns of every J_i are exactly the unit
+    # vectors e_0, e_1: only the other d − 2 columns are pushed forward (d − 2 tangents per step
+    # instead of d, the Jacobian pass being most of the gradient's cost), and the recursion passes
+    # λ's first two entries straight through.
+    tangents = jnp.eye(d, dtype=states.dtype)[_FIXED_COLUMNS:]
+
+    def columns(v, t):  # (d − 2, d): row j is J e_{j+2}
+        fn = lambda v: flat_step(ptree, v, t)  # noqa: E731
+        return jax.vmap(lambda e: jax.jvp(fn, (v,), (e,))[1])(tangents)
+
     def one_block(carry, xs):
         g, acc = carry  # g = J_{i}ᵀ λ_{i+1} flowing into the block from the later steps
         yb, tb, lb = xs
-        # (1) the block's step Jacobians, one vmapped forward-mode call: (k, d, d)
-        jac = jax.vmap(jax.jacfwd(lambda v, t: flat_step(ptree, v, t)))(yb, tb)
+        # (1) the block's step Jacobians (all but the fixed columns), one vmapped forward-mode call
+        jac = jax.vmap(columns)(yb, tb)
 
         # (2) the adjoint recursion through the block, latest step first
         def back(g, x):
             jk, lk = x
             lam = lk + g  # λ_{i+1}
-            return lam @ jk, lam
+            return jnp.concatenate([lam[:_FIXED_COLUMNS], jk @ lam]), lam
 
         g, lams = jax.lax.scan(back, g, (jac, lb), reverse=True)
         # (3) Σ_i λ_{i+1}ᵀ ∂step_i/∂params, one vmapped reverse-mode call.  The parameters are
