@@ -61,15 +61,15 @@ def fastest_modes(model, gait, dt_ref=1e-3, every=10):
     """Eigenvalues of largest modulus of the linearised vector field ∂f/∂y along one swim of
     ``gait`` (float64, RK4 at ``dt_ref``, every ``every``-th stored sample), one per sample."""
     from mubot_jax.physics import dynamics
-    from mubot_jax.physics.swim import unstack, vector_field
+    from mubot_jax.physics.adjoint import _ravel_state, _unravel_state  # the adjoint's flat state layout
+    from mubot_jax.physics.swim import vector_field
 
     traj = mj.simulate(model, gait, mj.SimOptions(dt=dt_ref, save_every=every))
     f = vector_field(dynamics.step_params(model, gait))
     n = traj.q.shape[-1]
 
     def flat(t, x):
-        dq, dqd = f(t, (unstack(x[:n], n), unstack(x[n:], n)))
-        return jnp.concatenate([jnp.stack(dq), jnp.stack(dqd)])
+        return _ravel_state(f(t, _unravel_state(x, n)))
 
     jac = jax.jit(jax.vmap(jax.jacfwd(flat, argnums=1)))
     js = np.asarray(jac(traj.t, jnp.concatenate([traj.q, traj.qd], axis=-1)))
@@ -121,8 +121,9 @@ def main() -> None:
                 worst[k] = max(worst.get(k, 0.0), v)
             line = f"NoA {noa} {hm}: " + "  ".join(f"{k} {v:.1e}" for k, v in row.items())
             if args.quadrature:
-                quad = {n: change(np.asarray(mj.batch_rewards(mj.make_model(noa, "H", hm, n_quad=n), g, mj.SimOptions(),
-                                                              shard=False)), r[4e-3]) for n in (4, 8)}
+                exact = r[4e-3] if 4e-3 in r else np.asarray(mj.batch_rewards(model, g, mj.SimOptions(dt=4e-3), shard=False))
+                quad = {n: change(np.asarray(mj.batch_rewards(mj.make_model(noa, "H", hm, n_quad=n), g,
+                                                              mj.SimOptions(dt=4e-3), shard=False)), exact) for n in (4, 8)}
                 line += f" | Gauss-4 vs exact {quad[4]:.1e}, Gauss-8 {quad[8]:.1e}"
             if args.modes:
                 lam = fastest_modes(model, jax.tree_util.tree_map(lambda x: x[0], g))

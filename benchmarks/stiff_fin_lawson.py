@@ -14,6 +14,7 @@ the smallest dt, for RK4 and for Lawson–RK4 at every dt (NaN = unstable).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import os
 import sys
 
@@ -36,9 +37,8 @@ from mubot_jax.xla import compiler_options, materialize  # noqa: E402
 
 def fin_omega0(params, n_q):
     """√(K_fin (M⁻¹)_fin,fin) at rest: ∂φ̈_fin/∂φ_fin at q = q̇ = 0 with the coils off."""
-    free = dynamics.StepParams(links=params.links, stiffness=params.stiffness, emf_damping=params.emf_damping,
-                               torque_sin=tuple(0 * x for x in params.torque_sin),
-                               torque_cos=tuple(0 * x for x in params.torque_cos), omega_drive=params.omega_drive)
+    free = dataclasses.replace(params, torque_sin=tuple(0 * x for x in params.torque_sin),
+                               torque_cos=tuple(0 * x for x in params.torque_cos))
     zero = tuple(jnp.zeros(()) for _ in range(n_q))
 
     def fin_acceleration(phi):
@@ -72,6 +72,8 @@ def lawson_rk4_step(f, t, y, dt, w0):
 
 
 def reward(model, gait, dt, method, duration=6.0, window=2.0):
+    """The paper's reward as ``rollout._reward`` computes it, with the step chosen here (the library's
+    ``step(f, t, y, dt)`` has no room for ω0; the prototype stays out of the library)."""
     params = dynamics.step_params(model, gait)
     f = vector_field(params)
     w0 = fin_omega0(params, model.n_joints + 3)
