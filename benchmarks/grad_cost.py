@@ -2,6 +2,7 @@
 
     python benchmarks/grad_cost.py                       # NoA 4, HM-3, H, 6 s swim
     python benchmarks/grad_cost.py --batch 12            # the optimiser's batch (3 seeds x 4 restarts)
+    python benchmarks/grad_cost.py --batch 12 --devices 1   # everything on one host device
     python benchmarks/grad_cost.py --noa 2 --duration 1 --variants forward,adjoint,chunks,none
 
 For each variant it compiles (ahead of time, timed), reads ``Compiled.memory_analysis()`` (temp
@@ -20,7 +21,12 @@ buffer = XLA's peak scratch for that call, which is where reverse-mode residuals
 * ``none``        — plain scan, no checkpointing, stores every step's intermediates
   (``reverse=PlainReverse()``).
 
-Ratios are gradient time ÷ forward time at the same batch (``--batch``).  Timing: every variant is
+The batch is laid out over ``--devices`` host CPU devices (default: one per core, as the CLI makes
+them) the way ``batch_rewards`` and ``batch_reward_and_grad`` lay it out
+(``rollout.split_over_devices``); with more than one, ``forward, 1 device`` and ``adjoint, 1 device``
+are timed as well.
+
+Ratios are gradient time ÷ the faster forward time at the same batch (``--batch``).  Timing: every variant is
 compiled first, then the variants are timed in interleaved rounds and each keeps its fastest
 call (``--repeats`` rounds), so load from other processes on a shared machine biases all of them
 alike.  Also prints the process's peak RSS (``resource.getrusage``), which includes compilation.
@@ -36,13 +42,6 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-
-import mubot_jax as mj  # noqa: E402
-from mubot_jax.physics import adjoint, gradients, rollout  # noqa: E402
-from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse  # noqa: E402
 from _machine import add_swim_args, swim_case  # noqa: E402
 
 
@@ -66,22 +65,40 @@ def main(argv=None):
                    help="comma list of forward, adjoint, chunks, chunks-noremat, none")
     p.add_argument("--chunk", type=int, default=None,
                    help="steps per adjoint block / checkpointed chunk (default: each mode's own)")
+    p.add_argument("--devices", type=int, default=os.cpu_count(),
+                   help="host CPU devices the batch is split over, as the public batched APIs split it "
+                        "(the CLI makes one per core); with more than one, the forward and the adjoint "
+                        "are also timed on one device")
     args = p.parse_args(argv)
+    if args.devices > 1:  # before JAX initialises its backend
+        os.environ["XLA_FLAGS"] = (
+            os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={args.devices}").strip()
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from mubot_jax.physics import adjoint, gradients, rollout
+    from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse
+
     opts, model, base = swim_case(args)
     gaits = gradients.as_float(jax.tree_util.tree_map(lambda x: np.stack([np.asarray(x)] * args.batch), base))
+    # the layout the public API gives the kernels (padded to a multiple of the devices; the padding
+    # lanes are timed too, as they run)
+    split_model, split_gaits = rollout.split_over_devices(model, gaits)
+    n_dev = len(split_gaits.frequency.sharding.device_set) if hasattr(split_gaits.frequency, "sharding") else 1
     m, c = adjoint.chunking(opts.n_steps, args.chunk)
     block = args.chunk or adjoint.ADJOINT_BLOCK
     print(f"case: NoA {args.noa}, {args.hm}, {args.stiffness}; {opts.duration:g} s swim = {opts.n_steps} RK4 steps "
-          f"(dt {opts.dt:g}); batch {args.batch}; adjoint blocks of {block} steps; chunks {m} x {c} steps; "
-          f"dtype {jnp.result_type(float)}")
+          f"(dt {opts.dt:g}); batch {args.batch} over {n_dev} device(s); adjoint blocks of {block} steps; "
+          f"chunks {m} x {c} steps; dtype {jnp.result_type(float)}")
 
-    def forward_fn():
+    def forward_fn(split=True):
         f = rollout.batched_reward_kernel
-        return f, (model, gaits), {"options": opts}
+        return f, (split_model, split_gaits) if split else (model, gaits), {"options": opts}
 
-    def grad_fn(reverse):
+    def grad_fn(reverse, split=True):
         f = gradients.batched_gradient_kernel
-        return f, (model, gaits), {"options": opts, "reverse": reverse}
+        return f, (split_model, split_gaits) if split else (model, gaits), {"options": opts, "reverse": reverse}
 
     table = {
         "forward": forward_fn,
@@ -89,10 +106,14 @@ def main(argv=None):
         "chunks": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=True)),
         "chunks-noremat": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=False)),
         "none": lambda: grad_fn(PlainReverse()),
+        "forward, 1 device": lambda: forward_fn(split=False),
+        "adjoint, 1 device": lambda: grad_fn(BatchedAdjoint(block=block), split=False),
     }
     names = [v.strip() for v in args.variants.split(",") if v.strip()]
     if "forward" not in names:
         names.insert(0, "forward")
+    if n_dev > 1:
+        names[1:1] = ["forward, 1 device"] + (["adjoint, 1 device"] if "adjoint" in names else [])
     compiled, info = {}, {}
     for name in names:
         f, a, kw = table[name]()
@@ -101,7 +122,7 @@ def main(argv=None):
         info[name] = (time.perf_counter() - t0, _mem(c), _rss_mib())
         compiled[name] = (c, a)
         jax.block_until_ready(c(*a))
-        print(f"{name:15s} compiled in {info[name][0]:7.1f} s; peak RSS so far {info[name][2]:.0f} MiB", flush=True)
+        print(f"{name:17s} compiled in {info[name][0]:7.1f} s; peak RSS so far {info[name][2]:.0f} MiB", flush=True)
     best = {name: float("inf") for name in names}
     for _ in range(args.repeats):
         for name in names:
@@ -109,14 +130,17 @@ def main(argv=None):
             t0 = time.perf_counter()
             jax.block_until_ready(c(*a))
             best[name] = min(best[name], time.perf_counter() - t0)
+    # the baseline: the faster forward layout (split or not, the forward is the same program per lane)
+    t_forward = min(t for name, t in best.items() if name.startswith("forward"))
+    print(f"ratios against the faster forward: {1e3 * t_forward:.2f} ms")
     rows = []
     for name in names:
         t_compile, mem, rss = info[name]
         t = best[name]
-        ratio = t / best["forward"]
+        ratio = t / t_forward
         temp = f"{mem['temp'] / 2**20:.2f}" if mem else "n/a"
         rows.append((name, t_compile, t, ratio, temp, rss))
-        print(f"{name:15s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
+        print(f"{name:17s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
               f"temp {temp} MiB  peak RSS after its compile {rss:.0f} MiB", flush=True)
     print()
     print("| variant | compile (s) | run (ms) | grad/forward | XLA temp (MiB) | peak RSS after compile (MiB) |")

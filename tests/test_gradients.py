@@ -64,6 +64,38 @@ def test_chunking_covers_every_step():
     assert adjoint.chunking(125, chunk=10) == (13, 10)
 
 
+def test_heading_column_follows_from_rotation_equivariance(model, gaits):
+    """The adjoint pushes forward all but three columns of each step Jacobian: the head's x, y
+    columns are unit vectors (no step reads the position) and the heading's column follows from
+    rotation equivariance, J G(y) = G(step(y)) (adjoint._heading_column).  Checked against the
+    pushed-forward columns of one RK4 step, at states with the head far from the origin and every
+    velocity nonzero (float64)."""
+    from mubot_jax.physics import dynamics
+    from mubot_jax.physics.integrate import get_step
+    from mubot_jax.physics.swim import vector_field
+
+    params = dynamics.step_params(model, _gait(gaits, 0))
+    nq = model.noa + 4
+    step = get_step(OPTS.method)
+
+    def flat_step(v, t):
+        q, qd = adjoint._unravel_state(v, nq)
+        return adjoint._ravel_state(step(vector_field(params), t, (q, qd), OPTS.dt))
+
+    jac = mj.jit(jax.jacfwd(flat_step))  # the package's compiler options (mubot_jax.xla)
+    rng = np.random.default_rng(3)
+    for trial in range(3):
+        v = jnp.asarray(rng.uniform(-1.0, 1.0, 2 * nq)).at[:2].set([0.8, -0.5])
+        t = 0.1 + 0.3 * trial
+        full = np.asarray(jac(v, t))
+        np.testing.assert_array_equal(full[:, :2], np.eye(2 * nq)[:, :2])  # translation invariance
+        v0 = v.at[:2].set(0.0)
+        column = np.asarray(adjoint._heading_column(v0, flat_step(v0, t), jnp.asarray(full[:, 3:].T), nq))
+        np.testing.assert_allclose(column, full[:, 2], rtol=0, atol=1e-11 * np.max(np.abs(full[:, 2])))
+        # not a trivial column: the position and velocity entries carry the rotation
+        assert np.max(np.abs(column[[0, 1, nq, nq + 1]])) > 1e-3 * np.max(np.abs(column))
+
+
 def test_scan_reward_equals_rollout_reward(model, gaits, grads):
     v = np.asarray(grads[0])
     for b in range(2):

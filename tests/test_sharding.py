@@ -1,11 +1,13 @@
-"""``batch_rewards`` sharded over 2 forced host devices gives the unsharded rewards (docs/scaling.md).
+"""``batch_rewards`` and ``batch_reward_and_grad`` sharded over 2 forced host devices give the unsharded
+rewards and gradients (docs/scaling.md, docs/gradients.md).
 
 The device count must be fixed before JAX initialises its backend, and tests/conftest.py has already
 imported JAX in this process, so the check runs in a subprocess with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=2``, in float64.  An odd batch (5 over 2 devices)
 exercises the padding; a second call with one model per rollout (``stack_models``) exercises the
 padding of batched model leaves.  A spy on the jitted core records what it was given, so the test
-also proves that the sharded call really was split over both devices.
+also proves that the sharded call really was split over both devices (the gradient kernel's spy
+likewise).
 """
 
 from __future__ import annotations
@@ -49,6 +51,20 @@ for name, model in (("shared", shared), ("stacked", stacked)):
         "plain": np.asarray(mj.batch_rewards(model, gaits, opts, shard=False)).tolist(),
     }
 out["seen"] = seen
+from mubot_jax.physics import adjoint, gradients
+grad_core = adjoint.batched_gradient_kernel
+grad_seen = []
+
+def grad_spy(model, gaits, options, reverse, state=None):
+    f = gaits.frequency
+    grad_seen.append([list(np.shape(f)), len(f.sharding.device_set) if hasattr(f, "sharding") else 1])
+    return grad_core(model, gaits, options, reverse, state)
+
+gradients.batched_gradient_kernel = grad_spy
+flat = lambda t: [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(t)]
+out["grad"] = {k: flat(gradients.batch_reward_and_grad(shared, gaits, opts, shard=k == "sharded"))
+               for k in ("sharded", "plain")}
+out["grad_seen"] = grad_seen
 out["dtype"] = str(np.asarray(mj.batch_rewards(shared, gaits, opts, shard=False)).dtype)
 print("RESULT " + json.dumps(out))
 """
@@ -73,5 +89,14 @@ def test_sharded_batch_equals_unsharded_on_two_host_devices():
         assert sharded.shape == plain.shape == (5,)
         assert np.all(np.isfinite(plain)) and np.ptp(plain) > 0  # five different swims
         np.testing.assert_allclose(sharded, plain, rtol=1e-12, atol=0)
+    # the gradient API splits the same way (5 -> 6 over 2 devices), returns B = 5 rows per leaf,
+    # and every reward and partial derivative is the unsharded one
+    assert out["grad_seen"] == [[[6], 2], [[5], 1]]
+    assert len(out["grad"]["sharded"]) == len(out["grad"]["plain"]) > 10
+    for g_sharded, g_plain in zip(out["grad"]["sharded"], out["grad"]["plain"]):
+        g_sharded, g_plain = np.asarray(g_sharded), np.asarray(g_plain)
+        assert g_sharded.shape == g_plain.shape and g_plain.shape[0] == 5
+        np.testing.assert_allclose(g_sharded, g_plain, rtol=1e-12, atol=1e-14 * np.max(np.abs(g_plain)))
+    np.testing.assert_allclose(out["grad"]["plain"][0], out["shared"]["plain"], rtol=1e-12)  # the rewards
     # the per-rollout models really differ from the shared one
     assert not np.allclose(out["stacked"]["plain"], out["shared"]["plain"], rtol=1e-6)

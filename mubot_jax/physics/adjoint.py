@@ -10,7 +10,8 @@ window, divided by the window), integrated by :func:`reward_scan` in one of thre
   pass (a ``jax.custom_vjp``) works through the swim in blocks of ``block`` steps (default
   :data:`ADJOINT_BLOCK`), latest first: for each block it computes the step Jacobians
   ``J_i = ∂y_{i+1}/∂y_i`` in one vmapped forward-mode call (all but the two columns of the head's
-  position, which are unit vectors: no step reads the position), runs the adjoint recursion
+  position, which are unit vectors: no step reads the position, and the heading's, which follows
+  from the others by rotation equivariance), runs the adjoint recursion
   ``λ_i = ȳ_i + J_iᵀ λ_{i+1}`` (a ``d × d`` matrix–vector product per step), then pulls the block's
   ``λ``'s back to the step parameters in one vmapped reverse-mode call.  It is the exact derivative
   of the discrete (RK4) map, like ordinary autodiff, only arranged so that the expensive work runs
@@ -73,6 +74,9 @@ _SEQUENTIAL_BUFFER_BYTES = 512
 #: Leading state entries (the head's x, y) that no step reads: their columns of a step Jacobian are
 #: unit vectors, known without differentiating (``_trajectory_bwd``).
 _FIXED_COLUMNS = 2
+#: State index of the heading ψ, whose Jacobian column follows from rotation equivariance
+#: (``_heading_column``) instead of a tangent of its own.
+_HEADING = 2
 
 
 @dataclasses.dataclass(frozen=True)
@@ -200,6 +204,28 @@ def _trajectory_fwd(model, gait, y0, n, dt, method, block, lanes):
     return states, (model, gait, states)
 
 
+def _rotation_generator(v, nq: int):
+    """G(y) = ∂/∂δ of the state rotated by δ about the world origin, at δ = 0: the head's position
+    and velocity turn, (x, y) → (−y, x) and (ẋ, ẏ) → (−ẏ, ẋ), and the heading advances, ψ → 1;
+    the joint angles and every rate in a body frame are unchanged."""
+    g = jnp.zeros_like(v).at[0].set(-v[1]).at[1].set(v[0]).at[_HEADING].set(1.0)
+    return g.at[nq].set(-v[nq + 1]).at[nq + 1].set(v[nq])
+
+
+def _heading_column(v, out, cols, nq: int):
+    """J e_ψ of a step y ↦ out = step(y) from its other columns (``cols[j] = J e_{j+3}``), for a
+    state ``v`` with the head at the origin.
+
+    Nothing in the swimmer or its fluid picks a direction in the plane (no walls, no current, no
+    gravity in the plane; the drive depends on time only), so the vector field is rotation
+    equivariant and so is every RK4 step of it: step(R_δ y) = R_δ step(y).  Differentiating in δ at
+    0 gives J G(y) = G(step(y)) (:func:`_rotation_generator`).  With the head at the origin,
+    G(y) = e_ψ − ẏ e_ẋ + ẋ e_ẏ, so J e_ψ = G(out) + ẏ J e_ẋ − ẋ J e_ẏ: exact up to rounding
+    (tests/test_gradients.py compares it with the pushed-forward column)."""
+    j_xd, j_yd = cols[nq - _HEADING - 1], cols[nq - _HEADING]  # J e_ẋ, J e_ẏ
+    return _rotation_generator(out, nq) + v[nq + 1] * j_xd - v[nq] * j_yd
+
+
 def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
     model, gait, states = res
     d = states.shape[-1]
@@ -223,20 +249,34 @@ def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
 
     # The step does not read the position (x, y) of the head (state entries 0, 1; translation
     # invariance, dynamics.accelerations), so those two columns of every J_i are exactly the unit
-    # vectors e_0, e_1: only the other d − 2 columns are pushed forward (d − 2 tangents per step
-    # instead of d, the Jacobian pass being most of the gradient's cost), and the recursion passes
-    # λ's first two entries straight through.
-    tangents = jnp.eye(d, dtype=states.dtype)[_FIXED_COLUMNS:]
+    # vectors e_0, e_1, and the recursion passes λ's first two entries straight through.  The
+    # heading's column follows from rotation equivariance (_heading_column).  So only d − 3
+    # columns are pushed forward (d − 3 tangents per step instead of d: the Jacobian pass is most
+    # of the gradient's cost).
+    tangents = jnp.eye(d, dtype=states.dtype)[_HEADING + 1:]
 
-    def columns(v, t):  # (d − 2, d): row j is J e_{j+2}
-        fn = lambda v: flat_step(ptree, v, t)  # noqa: E731
-        return jax.vmap(lambda e: jax.jvp(fn, (v,), (e,))[1])(tangents)
+    def block_columns(yb, tb):  # (k, d − 2, d): row j of entry i is J_i e_{j+2}
+        # The head moved to the origin (no step reads its position), so that the step's position
+        # output is its increment, without cancellation against a large x, y (_heading_column).
+        yb = yb.at[:, :_FIXED_COLUMNS].set(0.0)
+
+        # The tangents are the outer vmap, the block's steps the inner one, so that each tangent
+        # kernel runs over a contiguous (steps,) axis rather than a (d − 3,) one: XLA:CPU
+        # vectorises the minor axis, and d − 3 = 13 at NoA 4 fills one 8-wide AVX2 vector and
+        # part of a second (docs/gradients.md).  The primal step is batched over the steps only.
+        def column(e):
+            return jax.vmap(lambda v, t: jax.jvp(lambda v: flat_step(ptree, v, t), (v,), (e,)))(yb, tb)
+
+        out, cols = jax.vmap(column, out_axes=(None, 0))(tangents)
+        cols = jnp.swapaxes(cols, 0, 1)  # (k, d − 3, d)
+        heading = jax.vmap(lambda v, o, c: _heading_column(v, o, c, nq))(yb, out, cols)
+        return jnp.concatenate([heading[:, None], cols], axis=1)
 
     def one_block(carry, xs):
         g, acc = carry  # g = J_{i}ᵀ λ_{i+1} flowing into the block from the later steps
         yb, tb, lb = xs
-        # (1) the block's step Jacobians (all but the fixed columns), one vmapped forward-mode call
-        jac = jax.vmap(columns)(yb, tb)
+        # (1) the block's step Jacobians (all but the fixed columns): one vmapped forward-mode call
+        jac = block_columns(yb, tb)
 
         # (2) the adjoint recursion through the block, latest step first
         def back(g, x):

@@ -25,11 +25,11 @@ import numpy as np
 from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel  # noqa: F401
 from .gait import Gait
 from .model import Model
-from .rollout import SimOptions, check_batch
+from .rollout import SimOptions, check_batch, split_over_devices
 
 
 def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
-                          reverse: ReverseMode = BatchedAdjoint()):
+                          reverse: ReverseMode = BatchedAdjoint(), shard: bool = True):
     """Rewards (B,) m/s and gradients of a batch of gaits, in one jitted, vmapped call.
 
     Args:
@@ -39,6 +39,12 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
         frequency (B,) Hz.
       options: :class:`SimOptions` (static).
       reverse: how reverse mode runs (:mod:`mubot_jax.physics.adjoint`; static).
+      shard: split the batch over the local devices when there are several, as
+        :func:`~mubot_jax.physics.rollout.batch_rewards` does (the CLI makes one host device per
+        core).  On two CPU cores this makes a batch of 8–12 gradients ≈ 1.2–1.4× faster: each
+        device runs the sequential stored-states pass of its half on a core of its own
+        (docs/gradients.md).  A rollout's numbers can differ in the last float32 bits with the
+        number of rollouts per device (XLA vectorises the batch axis), as for ``batch_rewards``.
 
     Returns:
       ``(rewards, grad_model, grad_gait)``: every leaf of ``grad_model`` (a :class:`Model` of
@@ -46,11 +52,12 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
       ``.amplitude`` per V, ``.phase`` per cycle — entry 0 is 0, Ψ_1 is ignored — ``.frequency``
       per Hz) has a leading axis B.  NaN marks a rollout that diverged.
     """
-    check_batch(model, gaits)
+    batch = check_batch(model, gaits)
+    model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
     # state passed as the gradient rule of rollout.reward passes it (positionally), so that a
     # user's jax.grad of the reward reuses this compilation (jit keys on how arguments are passed).
-    value, grad_model, grad_gait, _ = batched_gradient_kernel(as_float(model), as_float(gaits), options, reverse, None)
-    return value, grad_model, grad_gait
+    value, grad_model, grad_gait, _ = batched_gradient_kernel(model, gaits, options, reverse, None)
+    return jax.tree_util.tree_map(lambda x: x[:batch], (value, grad_model, grad_gait))
 
 
 def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions(), *,

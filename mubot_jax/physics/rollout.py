@@ -312,10 +312,19 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     if not isinstance(options, SimOptions):
         raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
     batch = check_batch(model, gaits)
-    model, gaits = as_float(model), as_float(gaits)
+    model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
+    return _batch_call(options, model, gaits)[:batch]
+
+
+def split_over_devices(model: Model, gaits: Gait, shard: bool = True) -> tuple[Model, Gait]:
+    """A checked batch laid out over every local device (``jax.sharding``), as the batched APIs run
+    it: with ``shard`` and more than one local device, padded to a multiple of the device count with
+    copies of the last rollout (the caller drops the padding again: results ``[:B]``); otherwise
+    unchanged.  Model leaves shared by the batch (scalars) stay as they are."""
+    batch = int(np.shape(gaits.frequency)[0])
     devices = jax.local_devices()
     if not shard or len(devices) == 1 or batch < len(devices):
-        return _batch_call(options, model, gaits)
+        return model, gaits
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     pad = -batch % len(devices)
@@ -330,7 +339,7 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     model = jax.tree_util.tree_map(
         lambda x, a: x if a is None else jax.device_put(padded(x), sharding), model, axes
     )
-    return _batch_call(options, model, gaits)[:batch]
+    return model, gaits
 
 
 def _batch_call(options, model, gaits):
