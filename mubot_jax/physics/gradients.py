@@ -56,8 +56,10 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
     model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
     # state passed as the gradient rule of rollout.reward passes it (positionally), so that a
     # user's jax.grad of the reward reuses this compilation (jit keys on how arguments are passed).
-    value, grad_model, grad_gait, _ = batched_gradient_kernel(model, gaits, options, reverse, None)
-    return jax.tree_util.tree_map(lambda x: x[:batch], (value, grad_model, grad_gait))
+    out = batched_gradient_kernel(model, gaits, options, reverse, None)[:3]
+    if np.shape(gaits.frequency)[0] == batch:  # not padded: no per-leaf slicing in the optimiser's loop
+        return out
+    return jax.tree_util.tree_map(lambda x: x[:batch], out)
 
 
 def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions(), *,
