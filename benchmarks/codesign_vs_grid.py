@@ -45,12 +45,12 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-import jax  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import numpy as np
 
-import mubot_jax as mj  # noqa: E402
-from mubot_jax.optimise import codesign as cd, ephe  # noqa: E402
-from _machine import banner  # noqa: E402
+import mubot_jax as mj
+from mubot_jax.optimise import codesign as cd, ephe
+from _machine import banner
 
 #: how the explore engine's results.csv may name its columns (first match wins); the script reads
 #: only these, so an extra column never breaks it
@@ -145,7 +145,7 @@ def figure(path, res, ratio, grid, model, box):
     ((K̂b lo, hi) N·mm/rad, (Γ lo, hi)), drawn dashed."""
     from matplotlib.figure import Figure
 
-    from mubot_jax.study.io import save_figure
+    from mubot_jax.io import save_figure
 
     ar4 = float(model.aspect_ratio) ** 4
     fig = Figure(figsize=(10.5, 4.0))

@@ -42,7 +42,7 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-from _machine import add_swim_args, swim_case  # noqa: E402
+from _machine import add_swim_args, swim_case
 
 
 def _rss_mib():

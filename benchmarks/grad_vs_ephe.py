@@ -33,18 +33,18 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-import jax  # noqa: E402
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
+import jax
+import jax.numpy as jnp
+import numpy as np
 
-import mubot_jax as mj  # noqa: E402
-from mubot_jax.optimise import ephe  # noqa: E402
-from mubot_jax.optimise.gait_space import initial_z, z_gaits  # noqa: E402
-from mubot_jax.optimise.gradient_ascent import batch_value_and_grad_z, optimize_gait  # noqa: E402
-from mubot_jax.optimise.policy_search import optimize_gait_ephe  # noqa: E402
-from mubot_jax.physics import rollout  # noqa: E402
-from mubot_jax.physics.adjoint import REVERSE_MODES, BatchedAdjoint, reverse_mode  # noqa: E402
-from _machine import banner  # noqa: E402
+import mubot_jax as mj
+from mubot_jax.optimise import ephe
+from mubot_jax.optimise.gait_space import initial_z, z_gaits
+from mubot_jax.optimise.gradient_ascent import batch_value_and_grad_z, optimize_gait
+from mubot_jax.optimise.policy_search import optimize_gait_ephe
+from mubot_jax.physics import rollout
+from mubot_jax.physics.adjoint import REVERSE_MODES, BatchedAdjoint, reverse_mode
+from _machine import banner
 
 
 def _case(text):

@@ -37,7 +37,7 @@ import sys
 import time
 
 sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
-from _machine import banner, random_gait_arrays, random_gaits  # noqa: E402  (imports no jax at module level)
+from _machine import banner, random_gait_arrays, random_gaits
 
 QUICK = dict(noa="2", batch="8", mj_batch=8, mj_steps=200, mjx_batch=8, mjx_steps=50, repeats=1, duration=0.4)
 

@@ -30,13 +30,13 @@ import time
 
 sys.path.insert(0, os.path.dirname(__file__))
 
-import jax  # noqa: E402
+import jax
 
-import mubot_jax as mj  # noqa: E402
-from mubot_jax import xla  # noqa: E402
-from mubot_jax.physics import gradients  # noqa: E402
-from mubot_jax.physics.adjoint import BatchedAdjoint  # noqa: E402
-from _machine import add_swim_args, swim_case  # noqa: E402
+import mubot_jax as mj
+from mubot_jax import xla
+from mubot_jax.physics import gradients
+from mubot_jax.physics.adjoint import BatchedAdjoint
+from _machine import add_swim_args, swim_case
 
 
 def main(argv=None):

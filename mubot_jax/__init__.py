@@ -2,7 +2,8 @@
 
 The package is layered (docs/architecture.md); each layer imports only from the ones below it::
 
-    cli → commands → study → optimise → physics → xla
+    cli → commands → campaign → presentation → study → optimise → physics → xla → ground floor
+    (ground floor: defaults, checks, io, trajectory_file — no JAX)
 
 Python API (the CLI and notebooks use the same functions)::
 
@@ -19,8 +20,10 @@ All of them compose with ``jax.jit``, ``jax.vmap`` and ``jax.grad``; the gradien
     grad = jit(jax.grad(lambda e: reward(model, Gait(e, gait.phase, gait.frequency), SimOptions())))
 
 Gradients: :mod:`mubot_jax.physics.gradients`; optimisers: :mod:`mubot_jax.optimise` (gradient
-co-design of gait and design: :func:`optimize_codesign`, :mod:`mubot_jax.optimise.codesign`); the
-paper's study (sweep, report, calibration, animation): :mod:`mubot_jax.study`.
+co-design of gait and design: :func:`optimize_codesign`, :mod:`mubot_jax.optimise.codesign`); running
+studies (sweep, explore, Pareto front): :mod:`mubot_jax.study`; their figures and movies:
+:mod:`mubot_jax.presentation`; the paper-reproduction campaign (scorecard, report, calibration):
+:mod:`mubot_jax.campaign`.
 """
 
 __version__ = "0.1.0"
@@ -40,12 +43,14 @@ _EXPORTS = {
     "Objective": ".physics.rollout", "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
     "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",
     "simulate": ".physics.rollout",
-    "HYDRO_PRESETS": ".study.protocol", "STIFFNESS_PRESETS_NMM": ".study.protocol", "make_model": ".study.protocol",
+    "HYDRO_PRESETS": ".study.cases", "STIFFNESS_PRESETS_NMM": ".study.cases", "make_model": ".study.cases",
+    "ModelOptions": ".study.settings", "SearchProtocol": ".study.settings",
     "jit": ".xla",
 }
-_SUBPACKAGES = ("defaults", "xla", "physics", "optimise", "study", "commands", "cli")
+_SUBPACKAGES = ("defaults", "checks", "io", "trajectory_file", "xla", "physics", "optimise", "study", "presentation",
+                "campaign", "commands", "cli")
 
-__all__ = sorted(_EXPORTS)
+__all__ = list(sorted(_EXPORTS))  # a list literal type, as __all__ must be
 
 
 def __getattr__(name):

@@ -5,7 +5,7 @@ with every default — before JAX is imported (a mistyped flag is answered in a 
 not after the seconds JAX takes to load).  So the defaults a command shows cannot live only in
 modules that import JAX.  Each value is defined here once and the module that owns it imports it
 from here (``physics.model``, ``physics.swim``, ``optimise.ephe``, ``optimise.gait_space``,
-``optimise.gradient_ascent``, ``optimise.policy_search``, ``study.protocol``, ``study.sweep``), where
+``optimise.gradient_ascent``, ``optimise.policy_search``, ``study.cases``, ``study.sweep``), where
 the rest of the package and the documentation keep naming it.
 
 The bottom layer of the package: it imports nothing of it (and nothing but the standard library).
@@ -65,6 +65,13 @@ FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/ca
 FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
 SIGMA_FLOOR = 0.01  #: lower bound on EPHE's σ (logit units / cycles) so the search never freezes
 DEFAULT_UPDATES = 40  #: EPHE updates per search (paper Sec. III)
+
+
+def default_elite(rollouts: int) -> int:
+    """K for M rollouts when K is not given: the best half, as the paper's 25 of 50 (Sec. III)."""
+    return max(1, int(rollouts) // 2)
+
+
 EPHE_RESTARTS = 1  #: independent searches of optimise.policy_search.optimize_gait_ephe
 OPTIMIZERS = ("adam", "sgd", "lion", "adamw", "rmsprop", "adabelief")  #: optax optimisers of gradient ascent
 DEFAULT_STEPS = 100  #: gradient steps of optimise.gradient_ascent.optimize_gait
@@ -142,8 +149,8 @@ def check_seed(seed) -> int:
         raise ValueError(f"seed must be an integer in 0..{SEED_MAX} (JAX keeps 32 bits of a seed), got {seed!r}")
     return int(seed)
 
-# ---- the study (study.protocol, study.sweep) ----------------------------------------------------
-#: readings of Eq. 13 that turn Table I's K̂b into K̃b (study.protocol.STIFFNESS_SCALES)
+# ---- the study (study.cases, study.sweep) ----------------------------------------------------
+#: readings of Eq. 13 that turn Table I's K̂b into K̃b (study.cases.STIFFNESS_SCALES)
 STIFFNESS_SCALE_NAMES = ("ar4", "ar2", "literal")
 DEFAULT_STIFFNESS_SCALE = "ar4"
 #: the study's orders (do not reorder: the sweep's PRNG keys depend on them)

@@ -8,7 +8,7 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 # CLI subprocesses the tests start), never into the user's own cache.
 os.environ.setdefault("MUBOT_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="mubot-jax-test-cache-"))
 
-import jax  # noqa: E402
+import jax
 
 # Reference tests run in float64; the library itself never flips this (tests/test_model.py
 # checks the float32 fast path in a subprocess without x64).

@@ -1,4 +1,4 @@
-"""Calibration study (mubot_jax.study.calibration): its arithmetic, the R/e_max degeneracy it relies on
+"""Calibration study (mubot_jax.campaign.calibration): its arithmetic, the R/e_max degeneracy it relies on
 (Eq. 1), and an end-to-end run on tiny sweeps."""
 
 import json
@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 import mubot_jax as mj
-from mubot_jax.study import calibration
+from mubot_jax.campaign import calibration
 from mubot_jax.study.sweep import SweepSettings
 
 
@@ -72,7 +72,7 @@ def test_end_to_end_tiny(tmp_path):
 
 
 def _write_case(folder, noa, st, hm, speed, balancing):
-    from mubot_jax.study.protocol import case_name
+    from mubot_jax.study.cases import case_name
 
     name = case_name(noa, st, hm)
     from mubot_jax.study.sweep import SUMMARY_KEYS

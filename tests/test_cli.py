@@ -19,7 +19,8 @@ import pytest
 
 import mubot_jax as mj
 from mubot_jax.cli import build_parser, main
-from mubot_jax.commands import flags
+from mubot_jax import trajectory_file
+from mubot_jax.commands import swim_args
 
 SHORT = ["--noa", "2", "--duration", "1", "--window", "0.5"]
 
@@ -50,7 +51,7 @@ def test_simulate_writes_documented_npz(saved_swim):
     path, stdout = saved_swim
     assert path.is_file()
     with np.load(path, allow_pickle=False) as data:
-        assert set(flags.NPZ_KEYS) <= set(data.files)
+        assert set(trajectory_file.TRAJECTORY_KEYS) <= set(data.files)
         t, q, qd, com, points = (data[k] for k in ("t", "q", "qd", "com", "points"))
         n = t.shape[0]
         assert n == 1 / (4e-3 * 10) + 1  # 1 s of samples every 10 steps of 4 ms, plus t = 0
@@ -88,13 +89,13 @@ def test_simulate_without_out_prints_speed_only(capsys, tmp_path, monkeypatch):
 def test_gait_flags_are_parsed():
     args = build_parser().parse_args(["simulate", "--noa", "4", "--phase-lag", "0.25", "--amplitude", "1,2,3,4",
                                       "--hm", "3", "--stiffness", "0.05"])
-    model, gait, options, labels = flags.build(args)
+    model, gait, options, labels = swim_args.build(args)
     np.testing.assert_allclose(gait.phase, [0.0, 0.75, 0.5, 0.25])
     np.testing.assert_allclose(gait.amplitude, [1, 2, 3, 4])
     np.testing.assert_allclose(model.normalized_stiffness_nmm, 0.05)
     assert labels["hm"] == "HM-3" and options.duration == 6.0
     args = build_parser().parse_args(["simulate", "--noa", "2", "--ca", "0.5", "--cp", "0.7"])
-    model, *_ = flags.build(args)
+    model, *_ = swim_args.build(args)
     assert (float(model.ca), float(model.cp)) == (0.5, 0.7)
 
 
@@ -142,7 +143,7 @@ def test_bad_arguments_exit_2_with_one_line(argv, capsys, tmp_path, monkeypatch)
 
 
 def test_mp4_without_ffmpeg_is_one_line(capsys, tmp_path, saved_swim):
-    from mubot_jax.study.animation import ffmpeg_path
+    from mubot_jax.presentation.animation import ffmpeg_path
 
     if ffmpeg_path() is not None:
         pytest.skip("ffmpeg is installed (on PATH or through imageio-ffmpeg)")
@@ -184,7 +185,7 @@ def test_animate_from_npz(capsys, tmp_path, saved_swim):
 
 def test_animate_python_api(tmp_path):
     import mubot_jax as mj
-    from mubot_jax.study.animation import animate
+    from mubot_jax.presentation.animation import animate
 
     model = mj.make_model(noa=2)
     gait = mj.travelling_wave_gait(2)
@@ -240,7 +241,7 @@ def test_output_paths_that_cannot_be_written_get_one_line(tmp_path, capsys):
         assert main(argv) == 2, argv
         err = capsys.readouterr().err.strip().splitlines()
         assert len(err) == 1 and what in err[0], (argv, err)
-    from mubot_jax.study.io import ensure_folder
+    from mubot_jax.io import ensure_folder
 
     figs.mkdir()
     (figs / "figures").write_text("not a folder")
@@ -364,7 +365,7 @@ def test_the_cli_defaults_are_the_apis():
     from mubot_jax.study.sweep import SweepSettings
 
     args = build_parser().parse_args(["sweep"])
-    d = SweepSettings()
+    d = SweepSettings().protocol
     assert (d.amplitude_max, d.frequency_min, d.frequency_max) == (ephe.AMPLITUDE_MAX, ephe.FREQUENCY_MIN,
                                                                    ephe.FREQUENCY_MAX)
     o = build_parser().parse_args(["optimize"])

@@ -14,8 +14,6 @@ import subprocess
 import sys
 import types
 
-import jax
-import jax.numpy as jnp
 import numpy as np
 import pytest
 
@@ -26,7 +24,8 @@ from mubot_jax.physics.gradients import batch_reward_and_grad
 from mubot_jax.physics.model import link_constants
 from mubot_jax.physics.rollout import Objective, SimOptions, batch_rewards, batch_speed_and_power, reward
 from mubot_jax.study import analysis
-from mubot_jax.study.pareto import non_dominated, pareto_figure, pareto_front
+from mubot_jax.presentation.pareto_figure import pareto_figure
+from mubot_jax.study.pareto import non_dominated, pareto_front
 from mubot_jax.xla import jit
 
 NOA = 2
@@ -406,7 +405,8 @@ def test_report_efficiency_section_and_figure(tmp_path):
 
     from test_scorecard import paper_like
 
-    from mubot_jax.study import report
+    from mubot_jax.campaign import report
+    from mubot_jax.presentation import sweep_figures
 
     old = paper_like()
     new = copy.deepcopy(old)
@@ -426,7 +426,7 @@ def test_report_efficiency_section_and_figure(tmp_path):
     c = new[3]
     assert f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | 0.53 | 0.49 | 10.3 | 8 | 103 |" in section
     for cases in (old, new):
-        fig = report.fig_efficiency(cases)
+        fig = sweep_figures.fig_efficiency(cases)
         assert len(fig.axes) == 2 and all(ax.get_legend() for ax in fig.axes)
     heights = [p.get_height() for p in fig.axes[1].patches]
     assert sorted(h for h in heights if np.isfinite(h)) == sorted(100.0 + k for k in range(len(new)))

@@ -1,4 +1,4 @@
-"""The controlled experiments of the reproduction study (mubot_jax.study.experiments): the physics
+"""The controlled experiments of the reproduction study (mubot_jax.campaign.experiments): the physics
 their argument rests on, and that each runs what it says on tiny budgets."""
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import pytest
 from mubot_jax.physics.diagnostics import diagnose
 from mubot_jax.physics.gait import make_gait
 from mubot_jax.physics.rollout import SimOptions, simulate
-from mubot_jax.study import experiments
-from mubot_jax.study.protocol import make_model
-from mubot_jax.study.scorecard import CLAIMS
+from mubot_jax.campaign import experiments
+from mubot_jax.study.cases import make_model
+from mubot_jax.campaign.scorecard import CLAIMS
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
 TINY = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2",), repeats=1, updates=2, rollouts=6, elite=3,

@@ -5,6 +5,7 @@ import json
 import math
 import subprocess
 import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -193,21 +194,23 @@ def test_cli_quick_writes_results_figures_and_summary(tmp_path, capsys):
 
 
 def test_the_result_counts_diverged_rollouts_per_point_over_its_repeats():
-    """run_explore's ``diverged``: point name -> non-finite rewards summed over its repeats,
-    points with none left out (the CLI's divergence warning reads it)."""
-    from mubot_jax.study.explore import _result
+    """run_explore's and run_sweep's ``diverged``: name -> non-finite rewards summed over its
+    repeats, records with none left out (the CLI's divergence warning reads it); ``no_result``: the
+    records whose best speed is missing or not finite."""
+    from mubot_jax.study.engine import failures
 
     def record(name, invalid, speed):
         return {"point": {"name": name}, "summary": {"speed_cm_s": speed},
                 "repeats": [{"n_invalid": n} for n in invalid]}
 
-    res = _result([record("a", (0, 0), 5.0), record("b", (3, 4), 4.0), record("c", (9,), None)], 0, 1.0, 0.0)
-    assert res["diverged"] == {"b": 7, "c": 9} and res["no_result"] == ["c"]
+    res = failures([record("a", (0, 0), 5.0), record("b", (3, 4), 4.0), record("c", (9,), None),
+                    record("d", (0,), float("nan"))], "point")
+    assert res["diverged"] == {"b": 7, "c": 9} and res["no_result"] == ["c", "d"]
 
 
 def test_line_figure_marks_the_papers_samples():
     """The figure of a dense stiffness axis draws the paper's L, M, H as dotted lines."""
-    from mubot_jax.study.explore_figures import lines_figure
+    from mubot_jax.presentation.explore_figures import lines_figure
 
     def record(k, v):
         rep = {"final_speed_cm_s": v, "final_speed_BL_s": v / 20, "analysis": {"waves_per_segment": 0.2}}
@@ -222,3 +225,27 @@ def test_line_figure_marks_the_papers_samples():
     vlines = sorted(line.get_xdata()[0] for line in ax.get_lines() if line.get_linestyle() == ":")
     assert vlines == pytest.approx(sorted(v for v in G.STIFFNESS_LABELS_NMM.values() if 0.02 <= v <= 0.08))
     assert sorted(t.get_text() for t in ax.texts) == ["H", "L", "M"]
+
+
+QUICK_FLAT = Path(__file__).parent / "data" / "explore_quick_flat_settings"
+
+
+def test_a_folder_written_with_flat_settings_is_served_as_finished(tmp_path):
+    """tests/data/explore_quick_flat_settings is ``explore --quick``'s folder (float32, as the CLI
+    runs) as the code wrote it before the settings held a SearchProtocol and a ModelOptions: the
+    same command now records the same flat settings.json (same hash), so the folder is recognised
+    as finished by this analysis version and served without a rollout, its records unchanged."""
+    import os
+    import shutil
+
+    out = tmp_path / "old"
+    shutil.copytree(QUICK_FLAT, out)
+    before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
+    run = subprocess.run([sys.executable, "-m", "mubot_jax.cli", "explore", "--quick", "--no-progress",
+                          "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
+    assert run.returncode == 0, run.stderr
+    assert "explore study already finished" in run.stderr and "rollouts in" not in run.stderr
+    after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    assert {k: v for k, v in after.items() if k in before} == before  # the figures and summary.md are new
+    assert sorted(str(k) for k in set(after) - set(before)) == ["figures/explore_lines.png", "summary.md"]

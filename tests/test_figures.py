@@ -1,4 +1,4 @@
-"""Figures a reader takes in at a glance (issue 13, item 6), checked on the artists, not on images:
+"""Figures a reader takes in at a glance, checked on the artists, not on images:
 one colour and one readable label per mechanism in every figure, error bars and the tick-code note
 on Fig. 4, readable learning curves, GIF frame delays that match the requested rate, movie titles
 that name HM and stiffness, and MP4 through imageio-ffmpeg without touching matplotlib's settings.
@@ -18,9 +18,10 @@ from matplotlib.colors import to_hex
 from matplotlib.container import ErrorbarContainer
 
 from mubot_jax.physics.diagnostics import MECHANISMS
-from mubot_jax.study import report
-from mubot_jax.study.animation import GIF_MAX_FPS, frame_plan, gif_durations, render, swim_title
-from mubot_jax.study.style import MECHANISM_COLOURS, MECHANISM_LABELS, TICK_CODE_NOTE, mechanism_label
+from mubot_jax.campaign import report
+from mubot_jax.presentation import sweep_figures
+from mubot_jax.presentation.animation import GIF_MAX_FPS, frame_plan, gif_durations, render, swim_title
+from mubot_jax.presentation.style import MECHANISM_COLOURS, MECHANISM_LABELS, TICK_CODE_NOTE, mechanism_label
 from mubot_jax.study.sweep import read_case
 from test_scorecard import diverged, paper_like
 
@@ -73,7 +74,7 @@ def test_the_records_are_read_back(cases):
 
 
 def test_one_colour_and_one_label_per_mechanism_in_every_figure(cases):
-    fig6 = report.fig6_thrust_torque(cases)
+    fig6 = sweep_figures.fig6_thrust_torque(cases)
     seen = {}
     for ax in fig6.axes:
         for label, colour in bar_colours(ax).items():
@@ -82,22 +83,22 @@ def test_one_colour_and_one_label_per_mechanism_in_every_figure(cases):
     assert labels <= set(seen)  # both rows labelled, in words
     for mech in (*MECHANISMS, "spring"):
         assert seen[mechanism_label(mech)] == {to_hex(MECHANISM_COLOURS[mech])}, mech  # drag: one colour in both rows
-    fig7 = report.fig7_drag_distribution(cases)
+    fig7 = sweep_figures.fig7_drag_distribution(cases)
     drag_lines = [ln for ax in fig7.axes for ln in ax.get_lines() if ln.get_label().startswith("HM-")]
     assert drag_lines and {to_hex(ln.get_color()) for ln in drag_lines} == {to_hex(MECHANISM_COLOURS["drag"])}
     assert len(set(MECHANISM_COLOURS.values())) == len(MECHANISM_COLOURS)
 
 
-@pytest.mark.parametrize("name", list(report.FIGURES))
+@pytest.mark.parametrize("name", list(sweep_figures.FIGURES))
 def test_legend_texts_are_words(cases, name):
-    fig = report.FIGURES[name](cases)
+    fig = sweep_figures.FIGURES[name](cases)
     texts = legend_texts(fig)
     assert texts and not [t for t in texts if "_" in t], texts
     assert all(ax.get_legend() for ax in fig.axes) or fig.legends  # a legend on every panel or the figure
 
 
 def test_fig4_has_error_bars_over_repeats_and_explains_its_ticks(cases):
-    fig = report.fig4_speed(cases)
+    fig = sweep_figures.fig4_speed(cases)
     texts = [t.get_text() for t in fig.texts]
     assert TICK_CODE_NOTE in texts and "HM number" in TICK_CODE_NOTE and "3M" in TICK_CODE_NOTE
     for ax in fig.axes:
@@ -119,12 +120,12 @@ def test_fig4_has_error_bars_over_repeats_and_explains_its_ticks(cases):
     assert len(spans) == 35
     np.testing.assert_allclose(spans, sds, rtol=1e-9, atol=1e-12)
     assert any(t.get_text() == "each repeat" for t in ax.get_legend().get_texts())
-    for f in (report.fig5_wavelength(cases), report.fig6_thrust_torque(cases)):
+    for f in (sweep_figures.fig5_wavelength(cases), sweep_figures.fig6_thrust_torque(cases)):
         assert TICK_CODE_NOTE in [t.get_text() for t in f.texts]
 
 
 def test_learning_curves_can_be_read(cases):
-    fig = report.learning_curves_figure(cases)
+    fig = sweep_figures.learning_curves_figure(cases)
     assert fig.legends and {"HM-1", "HM-4", "stiffness H (high)"} <= set(legend_texts(fig))
     assert len(fig.axes) == 3
     for ax in fig.axes:
@@ -138,7 +139,7 @@ def test_write_report_draws_every_figure(cases, tmp_path):
     for c in cases:
         (tmp_path / "cases" / f"{c['case']['name']}.json").write_text(json.dumps(c))
     res = report.write_report(tmp_path)
-    assert res["figures"] == [*report.FIGURES, "scorecard.png"]
+    assert res["figures"] == [*sweep_figures.FIGURES, "scorecard.png"]
     assert all((tmp_path / "figures" / f).stat().st_size > 0 for f in res["figures"])
     read_case(tmp_path / "cases" / f"{cases[0]['case']['name']}.json")
 
@@ -186,10 +187,69 @@ def test_a_gif_faster_than_browsers_show_keeps_its_speed(tmp_path):
     assert gif_durations(4, 40) == [20, 30, 30, 20] and gif_durations(3, 25.0000001) == [40] * 3
 
 
+def test_a_movie_is_written_through_the_atomic_write_of_io(tmp_path, monkeypatch):
+    """A movie is written under io's temp naming (keeping the suffix the writer takes the format
+    from) and renamed: an interrupted render's leftover is a temp file clear_stale_temp_files
+    clears, and a failed render leaves nothing."""
+    import os
+    import time
+
+    from mubot_jax import io
+    from mubot_jax.presentation import animation
+
+    seen = []
+
+    def spy(path, write):
+        io.atomic_write_with(path, lambda tmp: (seen.append(tmp), write(tmp)))
+
+    monkeypatch.setattr(animation, "atomic_write_with", spy)
+    t, points, com = tiny_swim()
+    render(t, points, com, str(tmp_path / "s.gif"), progress=False, dpi=20)
+    (tmp,) = seen
+    assert Path(tmp).parent == tmp_path and tmp.endswith(".tmp.gif") and io.is_temp_file(tmp)
+    assert [p.name for p in tmp_path.iterdir()] == ["s.gif"] and gif_delays(tmp_path / "s.gif")
+    # what a render killed mid-write leaves: cleared once older than a live write can be
+    left = Path(tmp)
+    left.write_bytes(b"GIF89a")
+    old = time.time() - 10 * io.STALE_TEMP_S
+    os.utime(left, (old, old))
+    assert io.clear_stale_temp_files(tmp_path) == [left] and not left.exists()
+    # a render that fails (here: interrupted while the writer finishes) leaves neither file
+    real_writer = animation.movie_writer
+
+    def interrupted_writer(path, fps):
+        w = real_writer(path, fps)
+
+        def finish():
+            Path(w.outfile).write_bytes(b"GIF8")
+            raise KeyboardInterrupt
+
+        w.finish = finish
+        return w
+
+    monkeypatch.setattr(animation, "movie_writer", interrupted_writer)
+    with pytest.raises(KeyboardInterrupt):
+        render(t, points, com, str(tmp_path / "t.gif"), progress=False, dpi=20)
+    assert [p.name for p in tmp_path.iterdir()] == ["s.gif"]
+
+
+def test_one_number_format_for_every_table():
+    from mubot_jax.presentation.style import format_number
+
+    assert format_number(1.23456) == "1.23" and format_number(0.0123456, 2) == "0.012" and format_number(7) == "7"
+    assert format_number(None) == format_number(float("nan")) == format_number(np.float64("inf")) == "–"
+    # what counts as no number: a Python float's NaN/inf (default), numpy's too, or none
+    assert format_number(np.float32("nan")) == "nan" and format_number(np.float32("nan"), nonfinite="any") == "–"
+    assert format_number(float("inf"), nonfinite="show") == "inf" and format_number(None, nonfinite="show") == "–"
+    assert format_number(None, missing="—") == "—"
+    with pytest.raises(ValueError, match="nonfinite"):
+        format_number(1.0, nonfinite="drop")
+
+
 def test_the_movie_title_names_hm_and_stiffness(tmp_path, capsys, monkeypatch):
     import mubot_jax as mj
     from mubot_jax.commands import animate as animate_cmd
-    from mubot_jax.study.animation import model_labels
+    from mubot_jax.presentation.animation import model_labels
 
     assert swim_title(4, "HM-3", "M", 2.0) == "μBot NoA 4, HM-3, stiffness M, f = 2 Hz"
     assert "custom" in swim_title(4, "", "", 2.0)
@@ -200,7 +260,7 @@ def test_the_movie_title_names_hm_and_stiffness(tmp_path, capsys, monkeypatch):
              amplitude=np.ones(2), phase=np.zeros(1), speed_m_s=np.float64(0.01), body_length_m=np.float64(0.1),
              hm=np.str_("HM-3"), stiffness_label=np.str_("L"))
     titles = []
-    monkeypatch.setattr("mubot_jax.study.animation.render", lambda *a, **k: titles.append(k["title"]))
+    monkeypatch.setattr("mubot_jax.presentation.animation.render", lambda *a, **k: titles.append(k["title"]))
     from mubot_jax.cli import main
 
     assert main(["animate", "--from-npz", str(tmp_path / "s.npz"), "--out", str(tmp_path / "s.gif"),
@@ -211,7 +271,7 @@ def test_the_movie_title_names_hm_and_stiffness(tmp_path, capsys, monkeypatch):
 
 def test_mp4_through_imageio_ffmpeg_leaves_matplotlib_settings_alone(tmp_path, monkeypatch):
     pytest.importorskip("imageio_ffmpeg")
-    from mubot_jax.study import animation
+    from mubot_jax.presentation import animation
 
     monkeypatch.setenv("PATH", str(tmp_path))  # no ffmpeg on PATH
     before = matplotlib.rcParams["animation.ffmpeg_path"]
@@ -224,7 +284,7 @@ def test_mp4_through_imageio_ffmpeg_leaves_matplotlib_settings_alone(tmp_path, m
 def test_mp4_without_any_ffmpeg_is_one_line(tmp_path, monkeypatch):
     import builtins
 
-    from mubot_jax.study import animation
+    from mubot_jax.presentation import animation
 
     monkeypatch.setenv("PATH", str(tmp_path))
     real_import = builtins.__import__

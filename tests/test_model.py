@@ -34,7 +34,8 @@ def test_stiffness_scale_readings_of_eq13():
     """The readings of Eq. 13 for Table I's K̂b: K̃b = K̂b·AR⁴ (default), K̂b·AR², K̂b; K̂b is
     recovered by the same reading; the regime parameter k_T·e_max/(R·K̃b) is 0.34 rad at the
     fitted cap for H with AR⁴ (docs/model.md §1.1)."""
-    from mubot_jax.study.protocol import (DEFAULT_STIFFNESS_SCALE, STIFFNESS_SCALES, normalized_stiffness_nmm,
+    from mubot_jax.study.settings import ModelOptions
+    from mubot_jax.study.cases import (DEFAULT_STIFFNESS_SCALE, STIFFNESS_SCALES, k_hat_nmm,
                                           static_joint_amplitude_rad)
 
     assert DEFAULT_STIFFNESS_SCALE == "ar4" and set(STIFFNESS_SCALES) == {"ar4", "ar2", "literal"}
@@ -42,7 +43,7 @@ def test_stiffness_scale_readings_of_eq13():
         for key, k_hat in (("H", 1.0 / 16), ("L", 0.5 / 16)):
             m = mj.make_model(2, key, "HM-4", stiffness_scale=scale)
             assert math.isclose(m.joint_stiffness, k_hat * factor * 1e-3, rel_tol=1e-12)
-            assert math.isclose(normalized_stiffness_nmm(m, scale), k_hat, rel_tol=1e-12)
+            assert math.isclose(k_hat_nmm(m, ModelOptions(stiffness_scale=scale)), k_hat, rel_tol=1e-12)
     m = mj.make_model(2, 0.05, "HM-2", ar=3.0, stiffness_scale="ar2")
     assert m.joint_stiffness == pytest.approx(0.05 * 3.0**2 * 1e-3)
     assert mj.make_model(2, "H").joint_stiffness == mj.make_model(2, "H", stiffness_scale="ar4").joint_stiffness  # default

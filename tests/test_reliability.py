@@ -24,7 +24,7 @@ import pytest
 from fault_catalogue import CLI_CASES, TINY_SWEEP, api_cases, prepare_inputs
 from mubot_jax.cli import is_compile_notice
 from mubot_jax.cli import main as _main
-from mubot_jax.study.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
+from mubot_jax.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
 TINY = SweepSettings(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=3, rollouts=4, elite=2,
@@ -197,7 +197,7 @@ def test_a_damaged_case_record_is_rebuilt_from_the_checkpoints_and_said(interrup
     record = out / "cases" / "noa1_H_HM-4.json"
     good = record.read_bytes()
     record.write_text('{"case": {}, "summary": {}}')
-    from mubot_jax.study.report import write_report
+    from mubot_jax.campaign.report import write_report
 
     with pytest.raises(DamagedFile, match="lacks case.name"):
         write_report(out)
@@ -223,7 +223,7 @@ def test_a_second_run_on_a_held_folder_is_refused_naming_the_holder(tmp_path, ca
     out = tmp_path / "run"
     out.mkdir()
     holder = subprocess.Popen(
-        [sys.executable, "-c", "import sys, time\nfrom mubot_jax.study.io import folder_lock\n"
+        [sys.executable, "-c", "import sys, time\nfrom mubot_jax.io import folder_lock\n"
          "with folder_lock(sys.argv[1]):\n    print('held', flush=True)\n    time.sleep(600)\n", str(out)],
         stdout=subprocess.PIPE, text=True)
     try:
@@ -325,7 +325,7 @@ def test_a_sweep_whose_hm1_swims_diverge_at_a_large_dt_names_them_in_one_warning
 
 
 def test_the_divergence_warning_lists_the_worst_first_and_is_silent_without_divergence():
-    from mubot_jax.commands.flags import diverged_warning
+    from mubot_jax.commands.result_warnings import diverged_warning
 
     assert diverged_warning({}, "cases", 36, 6000, 0.004) is None
     counts = {f"c{i}": i for i in range(1, 7)}
@@ -373,7 +373,7 @@ def test_sigkill_at_any_instant_resumes_bit_identically(tmp_path):
     """SIGKILL during start-up/compile, right after the first update's checkpoint, mid-run, and
     during the analysis; after each the folder is consistent (every checkpoint passes the loader's
     checks) and the final rerun matches an uninterrupted run byte for byte."""
-    from mubot_jax.study.sweep import _load_checkpoint
+    from mubot_jax.study.engine import load_checkpoint
 
     args = [*TINY_SWEEP, "--noa", "1,2", "--updates", "4"]
     settings = SweepSettings(noa=(1, 2), stiffness=("H",), hm=("HM-4",), repeats=1, updates=4, rollouts=4, elite=2,
@@ -406,7 +406,7 @@ def test_sigkill_at_any_instant_resumes_bit_identically(tmp_path):
         for noa in (1, 2):  # consistent: whatever is on disk loads
             path = out / "checkpoints" / f"noa{noa}.npz"
             if path.exists():
-                _load_checkpoint(path, settings, noa)
+                load_checkpoint(path, settings.protocol, noa, len(settings.cases()))
     assert len(killed) >= 3, killed
     p = _cli("sweep", *args, "--out", str(out))
     assert p.wait(timeout=600) == 0, p.stderr.read()

@@ -1,12 +1,12 @@
-"""The reproduction study's machinery (mubot_jax.study.reproduction): the bracketing fit of the
+"""The reproduction study's machinery (mubot_jax.campaign.reproduction): the bracketing fit of the
 voltage cap on tiny sweeps, and the report table."""
 
 from __future__ import annotations
 
 import pytest
 
-from mubot_jax.study import calibration, reproduction
-from mubot_jax.study.scorecard import CLAIMS
+from mubot_jax.campaign import calibration, reproduction
+from mubot_jax.campaign.scorecard import CLAIMS
 from mubot_jax.study.sweep import SweepSettings
 
 TINY = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=2, rollouts=6, elite=3,
@@ -78,8 +78,8 @@ def test_a_subset_run_keeps_the_other_columns(tmp_path, monkeypatch):
     """`reproduce --only X` into a folder that holds earlier results keeps their columns in the
     report (and the order of VARIANTS), replacing only what it ran."""
     def fake_variant(base, out, progress=True):
-        return {"settings": {"stiffness_scale": base.stiffness_scale}, "folder": str(out),
-                "fit": {"amplitude_max_V": None, "trials": [], "note": f"fake {base.stiffness_scale}"},
+        return {"settings": {"stiffness_scale": base.model_options.stiffness_scale}, "folder": str(out),
+                "fit": {"amplitude_max_V": None, "trials": [], "note": f"fake {base.model_options.stiffness_scale}"},
                 "scorecard": None}
 
     monkeypatch.setattr(reproduction, "run_variant", fake_variant)

@@ -11,9 +11,9 @@ import json
 import pytest
 
 from mubot_jax.cli import main
-from mubot_jax.study import scorecard as sc
-from mubot_jax.study.protocol import HM_ORDER, NOA_ORDER, PAPER, STIFFNESS_ORDER, case_name
-from mubot_jax.study.report import SCORECARD_HEADING, write_report
+from mubot_jax.campaign import scorecard as sc
+from mubot_jax.study.cases import HM_ORDER, NOA_ORDER, PAPER, STIFFNESS_ORDER, case_name
+from mubot_jax.campaign.report import SCORECARD_HEADING, write_report
 
 SEG = 0.0274  # m, segment length at AR 2
 FIN = 0.030  # m

@@ -15,8 +15,8 @@ import pytest
 
 from mubot_jax.cli import main
 from mubot_jax.physics.diagnostics import MECHANISMS
-from mubot_jax.study.protocol import DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE
-from mubot_jax.study.report import SCORECARD_HEADING
+from mubot_jax.study.cases import DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE
+from mubot_jax.campaign.report import SCORECARD_HEADING
 
 
 @pytest.fixture(scope="module")
@@ -134,8 +134,9 @@ def test_model_options_are_settings(quick_dir, capsys):
 
     base = ["sweep", "--quick", "--out", str(quick_dir)]
     d = settings_from_args(build_parser().parse_args(base))
-    assert (d.pressure_planes, d.stiffness_scale) == (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE)
-    assert (SweepSettings().pressure_planes, SweepSettings().stiffness_scale) == (d.pressure_planes, d.stiffness_scale)
+    o = d.model_options
+    assert (o.pressure_planes, o.stiffness_scale) == (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE)
+    assert SweepSettings().model_options == o
     s = settings_from_args(build_parser().parse_args(base + ["--pressure-planes", "no_nose", "--stiffness-scale", "ar2"]))
     m = settings_case_model(s, 2, "L", "HM-4")
     assert m.pressure_planes == "no_nose" and m.joint_stiffness == pytest.approx(0.5 / 16 * 2.0**2 * 1e-3)
@@ -144,7 +145,7 @@ def test_model_options_are_settings(quick_dir, capsys):
     # the resistive coefficients, AR and the fin spring ratio Γ(N+1) of Eq. 12 are sweep flags too
     s = settings_from_args(build_parser().parse_args(base + ["--cd", "0.5", "--cf", "0.03", "--ar", "3",
                                                              "--fin-stiffness-ratio", "1", "--dt", "0.002"]))
-    assert s.dt == 0.002 and s.options().dt == 0.002
+    assert s.protocol.dt == 0.002 and s.protocol.options().dt == 0.002
     m = settings_case_model(s, 2, "H", "HM-4")
     assert (float(m.cd), float(m.cf), float(m.fin_stiffness_ratio)) == (0.5, 0.03, 1.0)
     assert float(m.segment_length) == pytest.approx(3 * float(m.segment_depth))
@@ -308,7 +309,7 @@ def test_a_crash_during_the_first_settings_write_does_not_lock_the_folder(tmp_pa
     """The temp file that a crash inside the first settings.json write leaves is the project's own:
     the folder is accepted, and the stale temp (older than a live write can be) is cleared, while a
     fresh one (a concurrent write) and a user's file are left alone."""
-    from mubot_jax.study.io import STALE_TEMP_S, clear_stale_temp_files, is_temp_file
+    from mubot_jax.io import STALE_TEMP_S, clear_stale_temp_files, is_temp_file
     from mubot_jax.study.sweep import SettingsMismatch, SweepSettings, check_settings
 
     out = tmp_path / "crashed"

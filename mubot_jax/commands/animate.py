@@ -11,7 +11,10 @@ from __future__ import annotations
 import os
 import sys
 
-from . import UsageError, flags
+from . import UsageError
+from .arguments import check_out_path, path_type
+from .swim_args import add_model_gait_args, build, describe, speed_line
+from ..trajectory_file import load_npz
 
 
 def register(subparsers) -> None:
@@ -22,14 +25,14 @@ def register(subparsers) -> None:
                     "the robot).  .gif needs only Pillow (at most 50 frames/s: a faster --fps keeps every k-th sample); "
                     ".mp4 needs ffmpeg on PATH or pip install 'mubot-jax[movie]' (imageio-ffmpeg).",
     )
-    flags.add_model_gait_args(p)
-    from ..study.animation import FPS_RANGE, MAX_FRAME_PIXELS
+    add_model_gait_args(p)
+    from ..presentation.animation import FPS_RANGE, MAX_FRAME_PIXELS
 
-    p.add_argument("--out", required=True, metavar="FILE", type=flags.path_type, help="output file, .gif or .mp4")
+    p.add_argument("--out", required=True, metavar="FILE", type=path_type, help="output file, .gif or .mp4")
     p.add_argument("--fps", type=float, default=None,
                    help=f"frames per second, {FPS_RANGE[0]:g}..{FPS_RANGE[1]:g} (default: real time, one frame per "
                         "stored sample)")
-    p.add_argument("--from-npz", default=None, metavar="FILE.npz", type=flags.path_type,
+    p.add_argument("--from-npz", default=None, metavar="FILE.npz", type=path_type,
                    help="animate a trajectory saved by 'mubot-jax simulate --out' (model/gait flags ignored)")
     p.add_argument("--dpi", type=int, default=100,
                    help=f"resolution of the 6 in × 4 in frame, 10..{MAX_FRAME_PIXELS // 6} (default 100)")
@@ -38,9 +41,9 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    from ..study.animation import check_dpi, check_fps, frame_plan, movie_writer, render, swim_title
+    from ..presentation.animation import check_dpi, check_fps, frame_plan, movie_writer, render, swim_title
 
-    flags.check_out_path(args.out, (".gif", ".mp4"))
+    check_out_path(args.out, (".gif", ".mp4"))
     try:
         if args.fps is not None:
             check_fps(args.fps)
@@ -50,7 +53,7 @@ def run(args) -> int:
     movie_writer(args.out, args.fps or 25.0)  # .mp4 without ffmpeg: fail before simulating
 
     if args.from_npz is not None:
-        data = flags.load_npz(args.from_npz)
+        data = load_npz(args.from_npz)
         t, points, com = data["t"], data["points"], data["com"]
         frequency = float(data["frequency"])
         body_length = float(data["body_length_m"])
@@ -65,8 +68,8 @@ def run(args) -> int:
         from ..physics import rollout
         from ..physics.diagnostics import link_geometry
 
-        model, gait, options, labels = flags.build(args)
-        for line in flags.describe(model, gait, options, labels):
+        model, gait, options, labels = build(args)
+        for line in describe(model, gait, options, labels):
             print(line)
         sys.stdout.flush()
         traj = rollout.simulate(model, gait, options=options)
@@ -76,7 +79,7 @@ def run(args) -> int:
         frequency = float(gait.frequency)
         body_length = float(model.body_length)
         title = swim_title(model.noa, labels.get("hm"), labels.get("stiffness"), frequency)
-        print(flags.speed_line(speed, body_length))
+        print(speed_line(speed, body_length))
     sys.stdout.flush()
     render(t, points, com, args.out, fps=args.fps, frequency=frequency, body_length=body_length,
            title=title, speed=speed, progress=not args.no_progress, dpi=args.dpi)

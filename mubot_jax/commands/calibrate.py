@@ -7,7 +7,7 @@ import argparse
 import math
 
 from . import UsageError
-from .flags import path_type
+from .arguments import path_type
 
 
 def register(subparsers):
@@ -23,14 +23,14 @@ def register(subparsers):
     p.add_argument("--skip-fit", action="store_true", help="sensitivity only, around the current defaults")
     p.add_argument("--skip-sensitivity", action="store_true", help="fit only")
     p.add_argument("--grid", default=None, help="voltage caps for the fit, V, comma-separated (default: "
-                   "mubot_jax.study.calibration.FIT_GRID_V, 2,2.5,3,3.5,4,5)")
+                   "mubot_jax.campaign.calibration.FIT_GRID_V, 2,2.5,3,3.5,4,5)")
     p.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)  # smoke test: tiny sweeps, NoA 2 fit
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
-    from ..study.calibration import FIT_CASE, FIT_GRID_V, FIT_TARGET_CM_S, run_calibration
+    from ..campaign.calibration import FIT_CASE, FIT_GRID_V, FIT_TARGET_CM_S, run_calibration
     from ..study.sweep import SweepSettings
 
     if args.skip_fit and args.skip_sensitivity:

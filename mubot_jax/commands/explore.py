@@ -6,7 +6,10 @@ import argparse
 import sys
 
 from . import UsageError
-from .flags import add_bounds_args, bounds_from_args, check_work, path_type, print_result_warnings, seed_type
+from .arguments import path_type
+from .result_warnings import print_result_warnings
+from .study_args import add_model_option_args, add_protocol_args, model_options_from_args, protocol_from_args
+from .work import check_work
 
 DEFAULT_OUT = "results/explore"
 QUICK_OUT = "results/explore_quick"
@@ -24,7 +27,6 @@ def _axis_type(text):
 
 
 def register(subparsers):
-    from .. import defaults as _d
     from ..study.grid import DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS
 
     names = "\n".join(f"  {n:<11} {what}" + (f" [{unit}]" if unit else "") for n, (what, unit, *_rest) in PARAMETERS.items())
@@ -50,20 +52,8 @@ def register(subparsers):
                    help="a predefined grid: stiffness (the default study), sweep (Table I's 36 cases), quick "
                    "(a < 1 min smoke run, with a small protocol)")
     p.add_argument("--quick", action="store_true", help="same as --preset quick")
-    p.add_argument("--repeats", type=int, help=f"independent searches per point, >= 1 (default {_d.SWEEP_REPEATS})")
-    p.add_argument("--updates", type=int, help=f"EPHE updates, >= 1 (default {_d.DEFAULT_UPDATES})")
-    p.add_argument("--rollouts", type=int, help=f"rollouts per update M, >= 1 (default {_d.DEFAULT_ROLLOUTS})")
-    p.add_argument("--elite", type=int, help=f"best rollouts used per update K, 1..M (default {_d.DEFAULT_ELITE}; "
-                   "M/2 with --rollouts)")
-    p.add_argument("--duration", type=float, help=f"swim length, s (default {_d.DURATION:g})")
-    p.add_argument("--window", type=float, help=f"reward window at the end of the swim, s (default {_d.WINDOW:g})")
-    p.add_argument("--dt", type=float, help=f"integration step, s (default {_d.DT:g}, docs/convergence.md)")
-    p.add_argument("--seed", type=seed_type, help="PRNG seed, 0..4294967295 (default 0)")
-    p.add_argument("--stiffness-scale", choices=_d.STIFFNESS_SCALE_NAMES,
-                   help=f"reading of Eq. 13 that turns K̂b into K̃b (default {_d.DEFAULT_STIFFNESS_SCALE}; docs/model.md §1.1)")
-    p.add_argument("--pressure-planes", choices=_d.PRESSURE_PLANES,
-                   help=f"AMV planes that carry Eq. 5's pressure (default {_d.DEFAULT_PRESSURE_PLANES}; docs/model.md §3.2.1)")
-    add_bounds_args(p)
+    add_model_option_args(p)
+    add_protocol_args(p)
     p.add_argument("--out", default=None, type=path_type,
                    help=f"results folder (default {DEFAULT_OUT}; {QUICK_OUT} with --quick)")
     p.add_argument("--no-progress", action="store_true", help="no progress bar")
@@ -88,22 +78,21 @@ def grid_from_args(args) -> tuple:
     return grid, preset
 
 
-def _check_size(grid, args, preset) -> None:
-    """Refuse, before JAX loads, a study this machine cannot finish or hold (the estimate said)."""
-    from .. import defaults as _d
-    from ..study.grid import QUICK_PROTOCOL, grid_size
+def protocol_of_args(args, preset):
+    """The search protocol of the arguments (the quick one with ``--preset quick``), no JAX."""
+    from ..study.settings import SearchProtocol
 
-    base = {"repeats": _d.SWEEP_REPEATS, "updates": _d.DEFAULT_UPDATES, "rollouts": _d.DEFAULT_ROLLOUTS,
-            "duration": _d.DURATION, **(QUICK_PROTOCOL if preset == "quick" else {})}
-    repeats, updates, rollouts, duration = (getattr(args, k) or base[k] for k in ("repeats", "updates", "rollouts", "duration"))
-    dt = args.dt or _d.DT
-    if dt <= 0 or duration <= 0:
-        return  # the settings refuse these with their own message
+    return protocol_from_args(args, SearchProtocol.quick() if preset == "quick" else SearchProtocol())
+
+
+def _check_size(grid, protocol) -> None:
+    """Refuse, before JAX loads, a study this machine cannot finish or hold (the estimate said)."""
+    from ..study.grid import grid_size
+
     points = grid_size(grid)
-    noas = dict(grid).get("noa", (4,))
-    per_group = points // len(noas)
-    check_work(f"this study ({points} points)", points * repeats * rollouts * (updates + 1), duration / dt,
-               memory_bytes=per_group * repeats * rollouts * 4096.0)
+    per_group = points // len(dict(grid).get("noa", (4,)))
+    check_work(f"this study ({points} points)", protocol.swims(points), protocol.n_steps,
+               memory_bytes=per_group * protocol.repeats * protocol.rollouts * 4096.0)
 
 
 def settings_from_args(args, grid, preset):
@@ -111,28 +100,18 @@ def settings_from_args(args, grid, preset):
     :func:`grid_from_args`'s)."""
     from ..study.explore import ExploreSettings
 
-    fields = {}
-    for name in ("repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
-                 "stiffness_scale", "pressure_planes"):
-        v = getattr(args, name, None)
-        if v is not None:
-            fields[name] = v
-    fields.update(bounds_from_args(args))
-    if "elite" not in fields and "rollouts" in fields:
-        fields["elite"] = max(1, fields["rollouts"] // 2)
-    if preset is not None:
-        return ExploreSettings.preset(preset, **fields)
-    return ExploreSettings(grid=grid, **fields)
+    return ExploreSettings(grid=grid, protocol=protocol_of_args(args, preset),
+                           model_options=model_options_from_args(args))
 
 
 def run(args) -> int:
     grid, preset = grid_from_args(args)  # checked before JAX loads
-    _check_size(grid, args, preset)
+    _check_size(grid, protocol_of_args(args, preset))
     if args.stop_after_updates is not None and args.stop_after_updates < 0:
         raise UsageError("--stop-after-updates must be >= 0")
     from ..study.explore import run_explore
-    from ..study.explore_figures import summary_markdown, write_figures
-    from ..study.io import atomic_write_bytes
+    from ..presentation.explore_figures import summary_markdown, write_figures
+    from ..io import atomic_write_bytes
 
     settings = settings_from_args(args, grid, preset)
     if args.out is None:

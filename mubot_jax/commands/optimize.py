@@ -26,7 +26,13 @@ import argparse
 import math
 import sys
 
-from . import UsageError, flags
+from ..defaults import default_elite
+from . import UsageError
+from .arguments import check_out_path, path_type, positive_int_type, seed_type
+from .objective_args import add_objective_args, objective_from_args
+from .study_args import add_bounds_args, bounds_from_args
+from .swim_args import add_integration_args, add_model_args, build_model, build_options
+from .work import check_work
 
 
 def register(subparsers) -> None:
@@ -40,17 +46,17 @@ def register(subparsers) -> None:
                     "simulator. Prints one line per update/step and writes the best gait to --out.",
     )
     p.add_argument("--method", choices=("ephe", "grad"), default="grad", help="optimiser (default grad)")
-    flags.add_model_args(p)
-    flags.add_integration_args(p, save_every=False)
-    flags.add_objective_args(p)
+    add_model_args(p)
+    add_integration_args(p, save_every=False)
+    add_objective_args(p)
     b = p.add_argument_group("gait bounds (both methods)")
-    flags.add_bounds_args(b)
-    p.add_argument("--steps", type=flags.positive_int_type, default=None,
+    add_bounds_args(b)
+    p.add_argument("--steps", type=positive_int_type, default=None,
                    help=f"EPHE updates (default {d.DEFAULT_UPDATES}) or gradient steps (default {d.DEFAULT_STEPS})")
-    p.add_argument("--restarts", type=flags.positive_int_type, default=None,
+    p.add_argument("--restarts", type=positive_int_type, default=None,
                    help=f"independent searches / gradient restarts (default {d.EPHE_RESTARTS} for ephe, "
                         f"{d.GRAD_RESTARTS} for grad)")
-    p.add_argument("--seed", type=flags.seed_type, default=0, help="PRNG seed, 0..4294967295 (default 0)")
+    p.add_argument("--seed", type=seed_type, default=0, help="PRNG seed, 0..4294967295 (default 0)")
     g = p.add_argument_group("gradient ascent (--method grad)")
     g.add_argument("--optimizer", default="adam", help=f"optax optimiser: {', '.join(d.OPTIMIZERS)} (default adam)")
     g.add_argument("--lr", type=float, default=d.DEFAULT_LEARNING_RATE,
@@ -69,10 +75,10 @@ def register(subparsers) -> None:
     c.add_argument("--design-lr", type=float, default=None,
                    help="learning rate of the design's unbounded coordinates (default: --lr)")
     e = p.add_argument_group("EPHE (--method ephe)")
-    e.add_argument("--rollouts", type=flags.positive_int_type, default=d.DEFAULT_ROLLOUTS,
+    e.add_argument("--rollouts", type=positive_int_type, default=d.DEFAULT_ROLLOUTS,
                    help=f"rollouts per update M (default {d.DEFAULT_ROLLOUTS})")
-    e.add_argument("--elite", type=flags.positive_int_type, default=None, help="best rollouts used K, 1..M (default M/2)")
-    p.add_argument("--out", default=None, metavar="BEST.json", type=flags.path_type,
+    e.add_argument("--elite", type=positive_int_type, default=None, help="best rollouts used K, 1..M (default M/2)")
+    p.add_argument("--out", default=None, metavar="BEST.json", type=path_type,
                    help="write the best gait and the curve here")
     p.set_defaults(func=run, check_args=check_args)
 
@@ -124,29 +130,29 @@ def _check_work(args) -> None:
     from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
     from ..physics.integrate import check_resolution
 
-    options = flags.build_options(args)
+    options = build_options(args)
     noa, n = args.noa, options.n_steps
-    band = flags.bounds_from_args(args)
+    band = bounds_from_args(args)
     check_resolution(band.get("frequency_max", ephe.FREQUENCY_MAX), options.dt, "the top of --frequency-band")
     if args.method == "ephe":
         steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
         restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
         batch = restarts * args.rollouts
         # one update holds every rollout's state, model and gait on the device (a few kB each)
-        flags.check_work("this EPHE run", batch * steps, n, memory_bytes=batch * 4096.0)
+        check_work("this EPHE run", batch * steps, n, memory_bytes=batch * 4096.0)
     else:
         steps = ga.DEFAULT_STEPS if args.steps is None else args.steps
         restarts = ga.DEFAULT_RESTARTS if args.restarts is None else args.restarts
         # reverse mode stores every step's state of every restart (2·(NoA+4) floats), and costs about
         # three forward swims per gradient
-        flags.check_work("this gradient ascent", 3 * restarts * (steps + 1), n,
+        check_work("this gradient ascent", 3 * restarts * (steps + 1), n,
                          memory_bytes=restarts * n * 2 * (noa + 4) * 8.0 * 2)
 
 
 def run(args) -> int:
     if args.out is not None:
-        flags.check_out_path(args.out, (".json",))
-    objective_fields = flags.objective_from_args(args)  # before JAX: a flag that does not fit is one line
+        check_out_path(args.out, (".json",))
+    objective_fields = objective_from_args(args)  # before JAX: a flag that does not fit is one line
     _check_work(args)
 
     import jax
@@ -157,8 +163,8 @@ def run(args) -> int:
 
     from ..physics.rollout import Objective
 
-    model, labels = flags.build_model(args)
-    options = flags.build_options(args)
+    model, labels = build_model(args)
+    options = build_options(args)
     objective = Objective(**objective_fields)
     key = jax.random.PRNGKey(args.seed)
     bl = float(model.body_length)
@@ -174,13 +180,13 @@ def run(args) -> int:
         unit = "cm/s of J"
     sys.stdout.flush()
 
-    bounds = flags.bounds_from_args(args)
+    bounds = bounds_from_args(args)
     if args.codesign is not None:
         return _run_codesign(args, model, labels, options, key, bounds)
     if args.method == "ephe":
         steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
         restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
-        elite = args.elite if args.elite is not None else max(1, args.rollouts // 2)
+        elite = args.elite if args.elite is not None else default_elite(args.rollouts)
         config = ephe.EPHEConfig(noa=model.noa, rollouts=args.rollouts, elite=elite, **bounds)
 
         def cb(u, mx, best):
@@ -248,7 +254,7 @@ def _finish(out, doc, best) -> int:
     """Write the run's JSON (when ``--out`` was given) and the exit code: 1 when no finite reward
     was found."""
     if out is not None:
-        from ..study.io import atomic_write_json
+        from ..io import atomic_write_json
 
         atomic_write_json(out, doc)
         print(f"wrote {out}")

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from .flags import path_type
+from .arguments import path_type
 
 
 def register(subparsers):
@@ -15,8 +15,8 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    from ..study.report import write_report
-    from ..study.scorecard import markdown_table
+    from ..campaign.report import write_report
+    from ..campaign.scorecard import markdown_table
 
     res = write_report(args.dir)
     print(f"{res['cases']} cases: {res['summary']} and {len(res['figures'])} figures in {args.dir}/figures")

@@ -5,11 +5,11 @@ paper's fastest case (docs/reproduction.md)."""
 from __future__ import annotations
 
 from . import UsageError
-from .flags import path_type
+from .arguments import path_type
 
 
 def register(subparsers):
-    from ..study.variants import EXPERIMENT_KEYS, VARIANTS
+    from ..campaign.variants import EXPERIMENT_KEYS, VARIANTS
 
     p = subparsers.add_parser(
         "reproduce",
@@ -29,7 +29,7 @@ def register(subparsers):
 
 
 def run(args) -> int:
-    from ..study.reproduction import run_reproduction
+    from ..campaign.reproduction import run_reproduction
 
     only = None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
     # the command as the report shows it: what decides the content, not where it was written

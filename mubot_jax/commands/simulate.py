@@ -11,7 +11,9 @@ from __future__ import annotations
 import math
 import sys
 
-from . import flags
+from .arguments import check_out_path, path_type
+from .swim_args import add_model_gait_args, build, describe, speed_line
+from ..trajectory_file import save_npz
 
 
 def register(subparsers) -> None:
@@ -21,17 +23,17 @@ def register(subparsers) -> None:
         description="Simulate one swim of the μBot and print the paper's reward (forward speed of the "
                     "centre of mass over the last --window seconds) in cm/s and BL/s.",
     )
-    flags.add_model_gait_args(p)
-    p.add_argument("--out", default=None, metavar="FILE.npz", type=flags.path_type,
+    add_model_gait_args(p)
+    p.add_argument("--out", default=None, metavar="FILE.npz", type=path_type,
                    help="write t, q, qd, com, points and the model/gait metadata to this .npz file")
     p.set_defaults(func=run)
 
 
 def run(args) -> int:
     if args.out is not None:
-        flags.check_out_path(args.out, (".npz",))
-    model, gait, options, labels = flags.build(args)
-    for line in flags.describe(model, gait, options, labels):
+        check_out_path(args.out, (".npz",))
+    model, gait, options, labels = build(args)
+    for line in describe(model, gait, options, labels):
         print(line)
     sys.stdout.flush()
 
@@ -40,11 +42,11 @@ def run(args) -> int:
 
     speed = float(rollout.reward(model, gait, options=options))
     body_length = float(model.body_length)
-    print(flags.speed_line(speed, body_length))
+    print(speed_line(speed, body_length))
     if args.out is not None:
         traj = rollout.simulate(model, gait, options=options)
         points = link_geometry(model, traj)
-        flags.save_npz(args.out, model, gait, options, labels, traj, points, speed)
+        save_npz(args.out, model, gait, options, labels, traj, points, speed)
         print(f"wrote {args.out}")
     if not math.isfinite(speed):
         print("mubot-jax simulate: error: the simulation diverged (speed is not finite); "

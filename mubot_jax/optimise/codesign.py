@@ -47,7 +47,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..defaults import (DEFAULT_CODESIGN, DEFAULT_DESIGN_BOUNDS, DEFAULT_LEARNING_RATE, DEFAULT_STEPS,  # noqa: F401
+from ..defaults import (DEFAULT_CODESIGN, DEFAULT_DESIGN_BOUNDS, DEFAULT_LEARNING_RATE, DEFAULT_STEPS,
                         DESIGN_FIELDS, DESIGN_UNITS, GRAD_RESTARTS, check_design_interval, check_design_names)
 from ..physics.adjoint import BatchedAdjoint, ReverseMode
 from ..physics.gait import Gait

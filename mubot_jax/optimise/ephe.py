@@ -30,15 +30,15 @@ small positive weight; if all weights vanish (all elite rewards equal) the weigh
 from __future__ import annotations
 
 import dataclasses
-import math
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..defaults import (AMPLITUDE_MAX, DEFAULT_ELITE, DEFAULT_ROLLOUTS, FREQUENCY_MAX, FREQUENCY_MIN,  # noqa: F401
+from ..defaults import (AMPLITUDE_MAX, DEFAULT_ELITE, DEFAULT_ROLLOUTS, FREQUENCY_MAX, FREQUENCY_MIN,
                         SIGMA_FLOOR)
+from ..checks import check_ephe
 from ..xla import jit
 
 # ---- settings (docs/ephe.md; the bounds are not in the paper: docs/parameters.md) ---------------
@@ -80,27 +80,11 @@ class EPHEConfig:
     def __post_init__(self):
         if not (isinstance(self.noa, int) and self.noa >= 1):
             raise ValueError(f"noa must be an integer >= 1, got {self.noa!r}")
-        if not (isinstance(self.rollouts, int) and self.rollouts >= 1):
-            raise ValueError(f"rollouts must be an integer >= 1, got {self.rollouts!r}")
-        if not (isinstance(self.elite, int) and 1 <= self.elite <= self.rollouts):
-            raise ValueError(f"elite must be an integer in [1, rollouts={self.rollouts}], got {self.elite!r}")
-        # finite bounds only: an infinite cap or band has no logistic map, and would not round-trip
-        # through settings.json (JSON has no inf)
-        for name in ("amplitude_max", "frequency_min", "frequency_max", "initial_sigma_logit",
-                     "initial_sigma_phase", "sigma_floor"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
-        if not self.amplitude_max > 0:
-            raise ValueError(f"amplitude_max must be > 0, got {self.amplitude_max!r}")
-        if not 0 < self.frequency_min < self.frequency_max:
-            raise ValueError(
-                f"need 0 < frequency_min < frequency_max, got {self.frequency_min!r}, {self.frequency_max!r}"
-            )
-        for name in ("initial_sigma_logit", "initial_sigma_phase", "sigma_floor"):
-            if not getattr(self, name) > 0:
-                raise ValueError(f"{name} must be > 0, got {getattr(self, name)!r}")
-        if self.negative_rewards not in ("shift", "clip"):
-            raise ValueError(f"negative_rewards must be 'shift' or 'clip', got {self.negative_rewards!r}")
+        check_ephe(rollouts=self.rollouts, elite=self.elite, amplitude_max=self.amplitude_max,
+                   frequency_min=self.frequency_min, frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
+                   negative_rewards=self.negative_rewards,
+                   initial_sigmas={"initial_sigma_logit": self.initial_sigma_logit,
+                                   "initial_sigma_phase": self.initial_sigma_phase})
 
     @property
     def dim(self) -> int:

@@ -17,7 +17,7 @@ import optax
 from ..physics.adjoint import BatchedAdjoint, ReverseMode
 from ..physics.gait import Gait
 from ..physics.gradients import as_float, batch_reward_and_grad
-from ..defaults import DEFAULT_LEARNING_RATE, DEFAULT_STEPS, GRAD_RESTARTS, OPTIMIZERS  # noqa: F401
+from ..defaults import DEFAULT_LEARNING_RATE, DEFAULT_STEPS, GRAD_RESTARTS, OPTIMIZERS
 from ..physics.model import Model
 from ..physics.rollout import Objective, SimOptions
 from ..xla import jit

@@ -18,7 +18,7 @@ import numpy as np
 from ..physics.gait import Gait, vector_to_gait
 from ..physics.model import Model
 from ..physics.rollout import Objective, SimOptions, batch_rewards, batch_speed_and_power
-from ..defaults import DEFAULT_UPDATES, EPHE_RESTARTS  # noqa: F401
+from ..defaults import DEFAULT_UPDATES, EPHE_RESTARTS
 from . import ephe
 from .gait_space import check_search, numpy_gait, z_gaits
 

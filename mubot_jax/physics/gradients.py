@@ -22,7 +22,7 @@ import numpy as np
 
 # batched_gradient_kernel and as_float are defined with the adjoint (the public reward's gradient
 # rule uses the same kernel) and re-exported here, where the gradient API has always named them.
-from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel  # noqa: F401
+from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel
 from .gait import Gait
 from .model import Model
 from .rollout import SimOptions, check_batch, split_over_devices

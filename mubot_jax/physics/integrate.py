@@ -11,22 +11,11 @@ from typing import Callable
 
 import jax
 
+# the drive-resolution rule is shared with the JAX-free study settings (mubot_jax.checks)
+from ..checks import MIN_STEPS_PER_CYCLE, check_resolution  # noqa: F401 (re-exported)
 from ..xla import materialize
 
 METHODS = ("rk4", "rk2", "euler")
-
-#: the fewest steps per drive period a fixed step may take: below this the sampled drive and the
-#: response it excites are aliased (a 1e9 Hz drive at 4 ms gives a meaningless, finite speed)
-MIN_STEPS_PER_CYCLE = 10
-
-
-def check_resolution(frequency_hz: float, dt: float, name: str = "frequency") -> None:
-    """``ValueError`` when a drive of ``frequency_hz`` is resolved by fewer than
-    :data:`MIN_STEPS_PER_CYCLE` steps of ``dt`` (s), saying the largest frequency ``dt`` resolves."""
-    if frequency_hz * dt * MIN_STEPS_PER_CYCLE > 1.0:
-        raise ValueError(f"{name} {frequency_hz:g} Hz is not resolved by dt {dt:g} s ({1 / (frequency_hz * dt):.3g} "
-                         f"steps per cycle; at least {MIN_STEPS_PER_CYCLE} needed): use f <= "
-                         f"{1 / (MIN_STEPS_PER_CYCLE * dt):g} Hz or dt <= {1 / (MIN_STEPS_PER_CYCLE * frequency_hz):.3g} s")
 
 
 def _axpy(a, x, y):

@@ -2,7 +2,7 @@
 
 Everything here is fixed during a swim.  The evolving quantities (:class:`~mubot_jax.physics.rollout.State`)
 live in :mod:`mubot_jax.physics.rollout`.  The paper's Table I presets and :func:`make_model` (which
-builds a model from them) belong to the study protocol, :mod:`mubot_jax.study.protocol`.
+builds a model from them) belong to the study protocol, :mod:`mubot_jax.study.cases`.
 
 Units: SI throughout (m, kg, s, N, V, A, Ω) unless a name says otherwise (``*_nmm`` = N·mm).
 
@@ -30,7 +30,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..defaults import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, FIN_STIFFNESS_RATIO, PAPER_AR,  # noqa: F401
+from ..defaults import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, FIN_STIFFNESS_RATIO, PAPER_AR,
                         PAPER_CD, PAPER_CF, PRESSURE_PLANES)
 
 # --- Paper constants (Sec. II-A, Table I, Sec. III) --------------------------------------------
@@ -131,7 +131,7 @@ class Model:
     @property
     def normalized_stiffness_nmm(self) -> Any:
         """K̂_b = K̃_b / AR⁴ in N·mm/rad (Eq. 13 as written, Table I units).  The study's other
-        readings of Eq. 13: :func:`mubot_jax.study.protocol.normalized_stiffness_nmm`."""
+        readings of Eq. 13: :func:`mubot_jax.study.cases.k_hat_nmm`."""
         return self.joint_stiffness * 1e3 / self.aspect_ratio**4
 
     @property

@@ -19,14 +19,12 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import defaults
+from ..checks import MAX_STEPS, check_swim_times  # noqa: F401 (MAX_STEPS: the int32 loop counter's limit, re-exported)
 from . import dynamics
 from .gait import Gait, voltage_coefficients
 from .integrate import get_step
 from .model import LinkConstants, Model
 
-
-#: the most steps one swim may take: the integration loops count in int32
-MAX_STEPS = 2**31 - 1
 
 
 @dataclasses.dataclass(frozen=True)
@@ -100,21 +98,9 @@ class SimOptions:
     objective: Objective = Objective()
 
     def __post_init__(self):
-        for name in ("dt", "duration", "window"):
-            v = getattr(self, name)
-            if not (isinstance(v, (int, float)) and math.isfinite(v) and v > 0):
-                raise ValueError(f"{name} must be a finite number > 0, got {v!r}")
-        if abs(self.duration / self.dt - round(self.duration / self.dt)) > 1e-6:
-            raise ValueError(f"duration {self.duration} s is not a whole number of dt={self.dt} s steps")
-        if abs(self.window / self.dt - round(self.window / self.dt)) > 1e-6:
-            raise ValueError(f"window {self.window} s is not a whole number of dt={self.dt} s steps")
-        if self.window > self.duration:
-            raise ValueError(f"window ({self.window} s) must not exceed duration ({self.duration} s)")
+        check_swim_times(self.dt, self.duration, self.window)
         if not (isinstance(self.save_every, int) and self.save_every >= 1):
             raise ValueError(f"save_every must be an integer >= 1, got {self.save_every!r}")
-        if self.duration / self.dt > MAX_STEPS:
-            raise ValueError(f"duration/dt = {self.duration:g}/{self.dt:g} = {self.duration / self.dt:.3g} steps; a swim "
-                             f"takes at most {MAX_STEPS} (the loop counter is a 32-bit integer)")
         get_step(self.method)  # validates the name
         if not isinstance(self.objective, Objective):
             raise ValueError(f"objective must be an Objective, got {type(self.objective).__name__}")

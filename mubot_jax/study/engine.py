@@ -10,10 +10,13 @@ curves are written atomically to ``checkpoints/noa<N>.npz``; each update's PRNG 
 (seed, NoA, the point's stream code, repeat, update index) only, so an interrupted run continues
 exactly where it stopped, and a point's result does not depend on which other points are selected.
 
-The study supplies the records it writes (case records, point records, CSV); everything up to and
-including each repeat's final gait, exact reward and analysis (:func:`analyse_group`) is here,
-once.  The settings object is duck-typed: ``seed``, ``repeats``, ``updates``, ``rollouts``,
-``amplitude_max``, ``options()`` and ``ephe_config(noa)``.
+One run loop serves every study (:func:`run_study`): lock the folder, create or check
+``settings.json``, clear stale temp files, run the updates, and — once every group is done — serve
+a finished folder as it is or finalise it and write ``finished.json``.  A study (:class:`Study`)
+supplies only its points and the records it writes (case records, point records, CSV);
+everything up to and including each repeat's final gait, exact reward and analysis
+(:func:`analyse_group`) is here, once.  The search itself reads only the settings'
+:class:`~mubot_jax.study.settings.SearchProtocol`.
 """
 
 from __future__ import annotations
@@ -22,6 +25,8 @@ import dataclasses
 import hashlib
 import io
 import json
+import math
+import sys
 import time
 from pathlib import Path
 
@@ -30,15 +35,14 @@ import jax.numpy as jnp
 import numpy as np
 
 from ..optimise import ephe
-from ..optimise.gait_space import check_seed
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, vector_to_gait
 from ..physics.model import Model, stack_models
-from ..physics.integrate import check_resolution
-from ..physics.rollout import SimOptions, batch_rewards
+from ..physics.rollout import batch_rewards
 from ..xla import watch_compiles
 from .analysis import analyze
-from .io import DamagedFile, atomic_write_bytes, atomic_write_json, is_own_bookkeeping, read_json
+from ..io import (DamagedFile, atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder,
+                 folder_lock, is_own_bookkeeping, read_json)
 
 _INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
 _UPDATE_TAG = 0x5A3D
@@ -60,41 +64,13 @@ class Point:
     stream: the code of its PRNG stream of update samples, 0..2³¹−1.  Points with the same code
       draw the same sampling noise (common random numbers: their differences are the design's,
       not the sampler's); the Table I cases keep the codes they always had.
-    amplitude_max: its voltage cap e_max, V, or None for the protocol's (``settings.amplitude_max``).
+    amplitude_max: its voltage cap e_max, V, or None for the protocol's (``protocol.amplitude_max``).
     """
 
     name: str
     model: Model
     stream: int
     amplitude_max: float | None = None
-
-
-class Protocol:
-    """The optimisation protocol of a study's settings (a mixin of the sweep's and explore's
-    frozen settings dataclasses, which declare the fields: repeats, updates, rollouts, elite,
-    duration, window, dt, seed, amplitude_max, frequency_min, frequency_max, sigma_floor,
-    negative_rewards): the swim options and EPHE configuration it implies, and their checks."""
-
-    def options(self) -> SimOptions:
-        return SimOptions(dt=self.dt, duration=self.duration, window=self.window)
-
-    def ephe_config(self, noa: int) -> ephe.EPHEConfig:
-        return ephe.EPHEConfig(noa=noa, rollouts=self.rollouts, elite=self.elite,
-                               amplitude_max=self.amplitude_max, frequency_min=self.frequency_min,
-                               frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
-                               negative_rewards=self.negative_rewards)
-
-    def check_protocol(self, noa: int) -> None:
-        """ValueError naming the field for counts that are not integers >= 1, a bad seed, EPHE
-        bounds, swim times, or a drive the step cannot resolve; normalises the seed."""
-        for name in ("repeats", "updates", "rollouts", "elite"):
-            v = getattr(self, name)
-            if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
-                raise ValueError(f"{name} must be an integer >= 1, got {v!r}")
-        object.__setattr__(self, "seed", check_seed(self.seed))
-        self.ephe_config(noa)  # validates rollouts/elite/bounds
-        self.options()  # validates duration/window/dt
-        check_resolution(self.frequency_max, self.dt, "frequency_max")
 
 
 # ---- settings ----------------------------------------------------------------------------------
@@ -159,8 +135,8 @@ def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int,
     atomic_write_bytes(path, buf.getvalue())
 
 
-def load_checkpoint(path: Path, settings, noa: int, n_points: int):
-    """A group's checkpoint, checked against ``settings`` (``n_points`` points in the group) before
+def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
+    """A group's checkpoint, checked against ``protocol`` (``n_points`` points in the group) before
     any of it is used: ``(states, curves, updates_done, search_keys)``.  :class:`DamagedFile`
     naming the file and what is wrong for anything unreadable, incomplete or inconsistent
     (truncated, bit-flipped, edited)."""
@@ -182,7 +158,7 @@ def load_checkpoint(path: Path, settings, noa: int, n_points: int):
     missing = [k for k in need if k not in arrays]
     if missing:
         raise damaged(f"lacks {', '.join(missing)}")
-    S, D, U, M = n_points * settings.repeats, settings.ephe_config(noa).dim, settings.updates, settings.rollouts
+    S, D, U, M = n_points * protocol.repeats, protocol.ephe_config(noa).dim, protocol.updates, protocol.rollouts
     shapes = {"state_mean": (S, D), "state_std": (S, D), "state_best_z": (S, D), "state_update": (S,),
               "state_best_reward": (S,), "state_n_invalid": (S,), "curve_mean_reward": (U, S),
               "curve_max_reward": (U, S), "curve_n_invalid": (U, S), "updates_done": ()}
@@ -230,63 +206,63 @@ def load_checkpoint(path: Path, settings, noa: int, n_points: int):
 # ---- one NoA group -------------------------------------------------------------------------------
 
 
-def search_keys(settings, noa: int, points):
+def search_keys(protocol, noa: int, points):
     """Per search (point-major, repeat-minor) base keys, from (seed, NoA, the point's stream code,
     repeat) only, so a point's stream does not depend on which other points are selected."""
-    base = jax.random.fold_in(jax.random.PRNGKey(settings.seed), noa)
+    base = jax.random.fold_in(jax.random.PRNGKey(protocol.seed), noa)
     keys, init_keys = [], []
     for p in points:
-        for r in range(settings.repeats):
+        for r in range(protocol.repeats):
             keys.append(jax.random.fold_in(jax.random.fold_in(jax.random.fold_in(base, _UPDATE_TAG), p.stream), r))
             # common random initial conditions: repeat r starts from the same η at every point of a NoA
             init_keys.append(jax.random.fold_in(jax.random.fold_in(base, _INIT_TAG), r))
     return np.stack([np.asarray(k) for k in keys]), np.stack([np.asarray(k) for k in init_keys])
 
 
-def group_models(settings, points):
+def group_models(protocol, points):
     """The group's models, one per rollout (point-major, then repeat, then rollout)."""
     stacked = stack_models([p.model for p in points])
-    per = settings.repeats * settings.rollouts
+    per = protocol.repeats * protocol.rollouts
     return jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
 
 
-def amplitude_scales(settings, points):
+def amplitude_scales(protocol, points):
     """Per search (S,) factor e_max(point)/e_max(protocol) on the sampled amplitudes, or None when
     every point uses the protocol's cap (then the update is exactly the one-cap update)."""
-    caps = [settings.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points]
-    if all(c == settings.amplitude_max for c in caps):
+    caps = [protocol.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points]
+    if all(c == protocol.amplitude_max for c in caps):
         return None
-    return np.repeat(np.asarray(caps, dtype=float) / settings.amplitude_max, settings.repeats)
+    return np.repeat(np.asarray(caps, dtype=float) / protocol.amplitude_max, protocol.repeats)
 
 
 def _update_keys(keys, u: int):
     return jax.vmap(lambda k: jax.random.fold_in(k, u))(jnp.asarray(keys))
 
 
-def run_group(settings, out, noa, points, pbar=None, budget=None, callback=None):
+def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None):
     """Run/continue the EPHE updates of one NoA group.  Returns (rollouts done, stopped?)."""
-    cfg = settings.ephe_config(noa)
-    opts = settings.options()
-    s_count = len(points) * settings.repeats
-    m = settings.rollouts
+    cfg = protocol.ephe_config(noa)
+    opts = protocol.options()
+    s_count = len(points) * protocol.repeats
+    m = protocol.rollouts
     path = checkpoint_path(out, noa)
-    keys, init_keys = search_keys(settings, noa, points)
+    keys, init_keys = search_keys(protocol, noa, points)
     if path.exists():
-        states, curves, done, saved_keys = load_checkpoint(path, settings, noa, len(points))
+        states, curves, done, saved_keys = load_checkpoint(path, protocol, noa, len(points))
         if saved_keys.shape != keys.shape or not np.array_equal(saved_keys, keys):
             raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
     else:
         states = ephe.batch_init(jnp.asarray(init_keys), cfg)
-        curves = {k: np.full((settings.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
-        curves["n_invalid"] = np.zeros((settings.updates, s_count), np.int64)
+        curves = {k: np.full((protocol.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
+        curves["n_invalid"] = np.zeros((protocol.updates, s_count), np.int64)
         done = 0
         save_checkpoint(path, states, curves, done, keys)
-    if done >= settings.updates:
+    if done >= protocol.updates:
         return 0, False
-    models = group_models(settings, points)
-    scale = amplitude_scales(settings, points)
+    models = group_models(protocol, points)
+    scale = amplitude_scales(protocol, points)
     n_roll = 0
-    for u in range(done, settings.updates):
+    for u in range(done, protocol.updates):
         if budget is not None and budget[0] <= 0:
             return n_roll, True
         states, info, _, _ = ephe_update(states, _update_keys(keys, u), models, opts, cfg, amplitude_scale=scale)
@@ -305,17 +281,17 @@ def run_group(settings, out, noa, points, pbar=None, budget=None, callback=None)
     return n_roll, False
 
 
-def updates_done(settings, out, groups: dict) -> int:
+def updates_done(protocol, out, groups: dict) -> int:
     """EPHE updates already checkpointed in ``out``, summed over the groups ``{noa: points}``."""
     done = 0
     for noa, points in groups.items():
         p = checkpoint_path(out, noa)
         if p.exists():
-            done += load_checkpoint(p, settings, noa, len(points))[2]
+            done += load_checkpoint(p, protocol, noa, len(points))[2]
     return done
 
 
-def optimise(settings, out, groups: dict, *, progress=True, stop_after_updates=None, callback=None, log=None):
+def optimise(protocol, out, groups: dict, *, progress=True, stop_after_updates=None, callback=None, log=None):
     """Run (or continue) every group's EPHE updates, in the order of ``groups`` (``{noa: points}``),
     with one progress bar whose ETA leaves compile time out.  Returns ``(rollouts, stopped, seconds)``."""
     pbar = None
@@ -324,7 +300,7 @@ def optimise(settings, out, groups: dict, *, progress=True, stop_after_updates=N
 
         # smoothing=0: the rate is the average over the whole run, from which compile time is taken
         # out below, so the ETA does not jump when a compile stalls the bar
-        pbar = tqdm(total=settings.updates * len(groups), initial=updates_done(settings, out, groups),
+        pbar = tqdm(total=protocol.updates * len(groups), initial=updates_done(protocol, out, groups),
                     desc="EPHE updates", unit="upd", file=log, dynamic_ncols=True, smoothing=0)
     budget = None if stop_after_updates is None else [int(stop_after_updates)]
     t0 = time.perf_counter()
@@ -337,7 +313,7 @@ def optimise(settings, out, groups: dict, *, progress=True, stop_after_updates=N
     try:
         with watch_compiles(compile_time_out_of_eta):
             for noa, points in groups.items():
-                n, stopped = run_group(settings, out, noa, points, pbar, budget, callback)
+                n, stopped = run_group(protocol, out, noa, points, pbar, budget, callback)
                 n_roll += n
                 if stopped:
                     return n_roll, True, time.perf_counter() - t0
@@ -364,20 +340,20 @@ def gait_record(gamma):
     return {**gait_to_dict(vector_to_gait(jnp.asarray(gamma))), "gamma": np.asarray(gamma).tolist()}
 
 
-def analyse_group(settings, out, noa, points) -> list:
+def analyse_group(protocol, out, noa, points) -> list:
     """Every repeat of every point of a finished group: a list (per point) of lists (per repeat) of
     records — final mean gait, its exact reward (m/s, cm/s, BL/s), the best sampled rollout, final
     σ, invalid count, learning curve and :func:`~mubot_jax.study.analysis.analyze`'s numbers."""
-    cfg = settings.ephe_config(noa)
-    opts = settings.options()
+    cfg = protocol.ephe_config(noa)
+    opts = protocol.options()
     path = checkpoint_path(out, noa)
-    states, curves, done, _ = load_checkpoint(path, settings, noa, len(points))
-    if done != settings.updates:
-        raise RuntimeError(f"{path} holds {done} of {settings.updates} updates; cannot finalise it")
-    stacked = group_models(settings, points)
-    R, m = settings.repeats, settings.rollouts
+    states, curves, done, _ = load_checkpoint(path, protocol, noa, len(points))
+    if done != protocol.updates:
+        raise RuntimeError(f"{path} holds {done} of {protocol.updates} updates; cannot finalise it")
+    stacked = group_models(protocol, points)
+    R, m = protocol.repeats, protocol.rollouts
     s_count = len(points) * R
-    scale = amplitude_scales(settings, points)
+    scale = amplitude_scales(protocol, points)
     gam_mean = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.mean, cfg), scale, noa))  # (S, D)
     gam_best = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.best_z, cfg), scale, noa))
     # exact reward of each final mean gait; padded to the update batch size (one compiled shape)
@@ -422,9 +398,121 @@ def balancing(thrust: dict):
     return max(others, key=lambda k: others[k])
 
 
+def failures(records: list, kind: str) -> dict:
+    """``no_result``: names of the records (``kind``: ``"case"`` or ``"point"``) none of whose repeats
+    has a finite speed; ``diverged``: name → non-finite rewards its searches met (all repeats), for
+    the records with any.  EPHE ranks only the finite rewards, so such a record was searched over
+    part of its gait space only; the command line says so."""
+    def finite(v):
+        return v is not None and math.isfinite(v)
+
+    no_result = [r[kind]["name"] for r in records if not finite(r["summary"]["speed_cm_s"])]
+    diverged = {r[kind]["name"]: n for r in records if (n := sum(int(rp["n_invalid"]) for rp in r["repeats"]))}
+    return {"no_result": no_result, "diverged": diverged}
+
+
 def speed_stats(reps) -> dict:
     """Mean and sd of the repeats' speeds (cm/s) over those with a result (None when none has one)."""
     speeds = np.array([rp["final_speed_m_s"] for rp in reps])
     ok = np.isfinite(speeds)
     return {"speed_cm_s_mean": float(np.mean(speeds[ok]) * 100) if ok.any() else None,
             "speed_cm_s_std": float(np.std(speeds[ok]) * 100) if ok.any() else None}
+
+
+# ---- the run loop of every study ----------------------------------------------------------------
+
+#: written last, after every record and results file: the study is finished and analysed
+FINISHED_FILE = "finished.json"
+
+
+class Study:
+    """What :func:`run_study` needs of a study; the sweep and explore subclass it.
+
+    ``settings`` (with ``protocol`` and ``to_dict()``), ``noun`` (how messages name it) and
+    ``analysis_version`` (bump when the analysis or the records change, so that finished folders
+    are re-analysed once by the new code instead of being served stale); ``legacy_settings``:
+    settings added after the folder format's first folders, with the value a folder lacking the
+    key was made with.  Subclasses implement :meth:`groups`, :meth:`finished_records`,
+    :meth:`finalise` and :meth:`summarise`.
+    """
+
+    noun = "study"
+    analysis_version = 1
+    legacy_settings: dict = {}
+
+    def __init__(self, settings):
+        self.settings = settings
+
+    def groups(self) -> dict:
+        """``{noa: [Point, …]}`` in the order the groups run."""
+        raise NotImplementedError
+
+    def finished_records(self, out: Path, log):
+        """The records of a folder finished by this code, checked, or None when one is missing or
+        damaged (the folder is then finalised again from its checkpoints; say why on ``log``)."""
+        raise NotImplementedError
+
+    def finalise(self, out: Path, groups: dict) -> list:
+        """Analyse every group and write the records and results files; returns the records."""
+        raise NotImplementedError
+
+    def summarise(self, out: Path, records: list) -> dict:
+        """The study's part of :func:`run_study`'s result, and ``done`` (what the closing line counts)."""
+        raise NotImplementedError
+
+    def finished_marker(self) -> dict:
+        return {"settings_hash": settings_hash(self.settings.to_dict()), "analysis_version": self.analysis_version}
+
+    def is_marked_finished(self, out: Path) -> bool:
+        """``finished.json`` of these settings and this analysis version, and ``results.csv``, exist."""
+        try:
+            rec = json.loads((out / FINISHED_FILE).read_text())
+        except (OSError, ValueError):
+            return False
+        return rec == self.finished_marker() and (out / "results.csv").is_file()
+
+
+def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: int | None = None,
+              callback=None, log="stderr") -> dict:
+    """Run (or continue) ``study`` into ``out``.  Returns a dict: ``complete``, ``rollouts`` (run in
+    this call), ``wall_s``; once complete also ``rollouts_per_s`` and the study's summary
+    (:meth:`Study.summarise`).
+
+    ``stop_after_updates``: stop (after checkpointing) once this many updates ran in this call — a
+    test hook that simulates an interruption.  ``callback(noa, update)`` runs after each update's
+    checkpoint (raising in it interrupts the run; rerunning continues).  ``log``: where progress
+    and the closing line go — ``"stderr"`` (``sys.stderr`` at the time of the call), a text
+    stream, or None for silence.
+    """
+    if log == "stderr":
+        log = sys.stderr
+    out = ensure_folder(out)
+    with folder_lock(out):  # a second run on this folder is refused, not raced
+        check_settings(out, study.settings, legacy=study.legacy_settings)
+        stale = clear_stale_temp_files(out)
+        if stale and log is not None:
+            print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
+        t0 = time.perf_counter()
+        groups = study.groups()
+        n_roll, stopped, t_opt = optimise(study.settings.protocol, out, groups, progress=progress,
+                                          stop_after_updates=stop_after_updates, callback=callback, log=log)
+        if stopped:
+            return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
+        records = study.finished_records(out, log) if n_roll == 0 and study.is_marked_finished(out) else None
+        if records is not None:
+            # finished earlier and analysed by this version of the analysis: nothing to redo
+            if log is not None:
+                print(f"{study.noun} already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
+            summary = study.summarise(out, records)
+            return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
+                    **summary}
+        records = study.finalise(out, groups)
+        atomic_write_json(out / FINISHED_FILE, study.finished_marker())
+        wall = time.perf_counter() - t0
+        rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
+        summary = study.summarise(out, records)
+        if log is not None:
+            work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
+                    "no updates left to run (finished earlier; re-analysed)")
+            print(f"{study.noun} done: {summary['done']} in {out}; wall {wall:.1f} s, {work}", file=log)
+        return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, **summary}

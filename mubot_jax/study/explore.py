@@ -19,7 +19,7 @@ Python API::
 Results folder: ``settings.json``, ``checkpoints/noa<N>.npz``, ``points/<name>.json`` (every repeat
 with its gait, learning curve and analysis), ``results.csv`` (one row per point × repeat, units in
 the column names), ``results.json`` (one entry per point), ``finished.json`` and the figures of
-:mod:`mubot_jax.study.explore_figures`.
+:mod:`mubot_jax.presentation.explore_figures`.
 
 Sampling noise: points that differ only in continuous parameters draw the same EPHE noise (common
 random numbers, :class:`~mubot_jax.study.engine.Point`), so a curve over a dense axis shows the
@@ -30,29 +30,26 @@ from __future__ import annotations
 
 import dataclasses
 import itertools
-import json
 import math
-import sys
-import time
 from pathlib import Path
 
 import jax.numpy as jnp
 
-from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
-from ..optimise import ephe
 from . import engine
-from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, QUICK_PROTOCOL, format_value, grid_size, parse_grid
-from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
-from .protocol import (DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, HM_ORDER, PRESSURE_PLANES,
-                       STIFFNESS_ORDER, STIFFNESS_PRESETS_NMM, make_model,
-                       parse_stiffness_scale, static_joint_amplitude_rad)
+from .grid import COLUMNS, DEFAULT_GRID_SPECS, FIXED, PARAMETERS, PRESETS, format_value, grid_size, parse_grid
+from ..io import DamagedFile, atomic_write_json, read_json, write_csv
+from .cases import HM_ORDER, STIFFNESS_ORDER, STIFFNESS_PRESETS_NMM, make_model, static_joint_amplitude_rad
+from .settings import ModelOptions, SearchProtocol, split_fields
 
 FORMAT = "mubot-jax explore 1"
-FINISHED_FILE = "finished.json"
+FINISHED_FILE = engine.FINISHED_FILE
 #: bump when the records or the analysis change, so finished folders are re-analysed once
 ANALYSIS_VERSION = 2  # 2: efficiency
 #: stream code of points with a numeric stiffness: 16 + the HM's index (after Table I's 12 codes)
 _CRN_BASE = 16
+#: settings.json's layout (flat, in the order folders have always had it)
+_DICT_ORDER = ("grid", "repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed", "amplitude_max",
+               "frequency_min", "frequency_max", "sigma_floor", "negative_rewards", "stiffness_scale", "pressure_planes")
 
 
 def _grid_tuple(grid) -> tuple:
@@ -74,41 +71,30 @@ def _grid_tuple(grid) -> tuple:
     return parse_grid(specs)
 
 
-@dataclasses.dataclass(frozen=True)
-class ExploreSettings(engine.Protocol):
+@dataclasses.dataclass(frozen=True, init=False)
+class ExploreSettings:
     """Everything that determines an explore study's results (stored as ``settings.json``).
 
     grid: the axes ``((name, values), …)`` (or ``NAME=SPEC`` strings, or a dict): names from
       :data:`mubot_jax.study.grid.PARAMETERS`; a parameter that is not an axis takes its
       :data:`~mubot_jax.study.grid.FIXED` value (NoA 4, H, HM-4, the paper's design).  Default: the
       stiffness study (:data:`~mubot_jax.study.grid.DEFAULT_GRID_SPECS`).
-    The protocol fields are :class:`~mubot_jax.study.sweep.SweepSettings`' (the paper's by default).
-    stiffness_scale, pressure_planes: the model options (docs/model.md §1.1, §3.2.1).
+    protocol: the :class:`~mubot_jax.study.settings.SearchProtocol` (the paper's by default).
+    model_options: the :class:`~mubot_jax.study.settings.ModelOptions` (docs/model.md §1.1, §3.2.1).
+    Protocol and model-option fields may also be given by name, as :class:`~mubot_jax.study.sweep.SweepSettings` takes them.
     """
 
     grid: tuple = DEFAULT_GRID_SPECS
-    repeats: int = SWEEP_REPEATS
-    updates: int = DEFAULT_UPDATES
-    rollouts: int = ephe.DEFAULT_ROLLOUTS
-    elite: int = ephe.DEFAULT_ELITE
-    duration: float = DURATION
-    window: float = WINDOW
-    dt: float = DT
-    seed: int = 0
-    amplitude_max: float = ephe.AMPLITUDE_MAX
-    frequency_min: float = ephe.FREQUENCY_MIN
-    frequency_max: float = ephe.FREQUENCY_MAX
-    sigma_floor: float = ephe.SIGMA_FLOOR
-    negative_rewards: str = "shift"
-    stiffness_scale: str = DEFAULT_STIFFNESS_SCALE
-    pressure_planes: str = DEFAULT_PRESSURE_PLANES
+    protocol: SearchProtocol = SearchProtocol()
+    model_options: ModelOptions = ModelOptions()
 
-    def __post_init__(self):
-        object.__setattr__(self, "grid", _grid_tuple(self.grid))
-        if self.pressure_planes not in PRESSURE_PLANES:
-            raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {self.pressure_planes!r}")
-        object.__setattr__(self, "stiffness_scale", parse_stiffness_scale(self.stiffness_scale))
-        self.check_protocol(self.noa[0])
+    def __init__(self, grid=DEFAULT_GRID_SPECS, protocol=None, model_options=None, **fields):
+        protocol, model_options, unknown = split_fields(dict(fields), protocol, model_options)
+        if unknown:
+            raise TypeError(f"ExploreSettings got unknown field(s): {', '.join(sorted(unknown))}")
+        object.__setattr__(self, "grid", _grid_tuple(grid))
+        object.__setattr__(self, "protocol", protocol)
+        object.__setattr__(self, "model_options", model_options)
 
     @classmethod
     def preset(cls, name: str, **overrides) -> "ExploreSettings":
@@ -118,9 +104,8 @@ class ExploreSettings(engine.Protocol):
             raise ValueError(f"unknown explore preset {name!r}; known: {', '.join(PRESETS)}")
         base = dict(grid=PRESETS[name])
         if name == "quick":
-            base.update(QUICK_PROTOCOL)
-        base.update(overrides)
-        return cls(**base)
+            base["protocol"] = SearchProtocol.quick()
+        return cls(**{**base, **overrides})
 
     # ---- the grid ------------------------------------------------------------------------------------
     @property
@@ -149,8 +134,9 @@ class ExploreSettings(engine.Protocol):
         return [point(values, self) for values in self.point_values(noa)]
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d["grid"] = [[n, list(v)] for n, v in self.grid]
+        flat = {"grid": [[n, list(v)] for n, v in self.grid], **dataclasses.asdict(self.protocol),
+                **dataclasses.asdict(self.model_options)}
+        d = {k: flat[k] for k in _DICT_ORDER}
         d["dtype"] = jnp.dtype(jnp.result_type(float)).name
         d["format"] = FORMAT
         return d
@@ -167,8 +153,7 @@ def point_model(values: dict, settings: ExploreSettings):
     """The :class:`~mubot_jax.physics.model.Model` of a point (``make_model`` with its values)."""
     return make_model(values["noa"], values["stiffness"], values["hm"], ca=values["ca"], cp=values["cp"],
                       ar=values["ar"], cf=values["cf"], cd=values["cd"], resistance=values["resistance"],
-                      fin_stiffness_ratio=values["fin_ratio"], stiffness_scale=settings.stiffness_scale,
-                      pressure_planes=settings.pressure_planes)
+                      fin_stiffness_ratio=values["fin_ratio"], options=settings.model_options)
 
 
 def point_stream(values: dict) -> int:
@@ -202,7 +187,7 @@ def _point_record(values, point, reps, settings):
     model = point.model
     best = engine.best_repeat(reps)
     ab = reps[best]["analysis"]
-    cap = settings.amplitude_max if values["cap"] is None else values["cap"]
+    cap = settings.protocol.amplitude_max if values["cap"] is None else values["cap"]
     params = {
         "noa": values["noa"],
         "stiffness": values["stiffness"],
@@ -278,57 +263,28 @@ def load_points(out) -> list:
     return [read_point(out / "points" / f"{p['name']}.json") for p in index["points"]]
 
 
-def _finished_record(settings) -> dict:
-    return {"settings_hash": engine.settings_hash(settings.to_dict()), "analysis_version": ANALYSIS_VERSION}
+class ExploreStudy(engine.Study):
+    """An explore grid as a study of the engine: point records, results.csv, results.json."""
 
+    noun = "explore study"
+    analysis_version = ANALYSIS_VERSION
 
-def _finished_records(out: Path, settings):
-    """The point records of a study finished in ``out`` with ``settings`` by this analysis version,
-    or None when it is not (or a record is damaged: then it is re-analysed)."""
-    try:
-        rec = json.loads((out / FINISHED_FILE).read_text())
-    except (OSError, ValueError):
-        return None
-    if rec != _finished_record(settings) or not (out / "results.csv").is_file():
-        return None
-    try:
-        return load_points(out)
-    except (DamagedFile, OSError):
-        return None
+    def groups(self) -> dict:
+        return {noa: self.settings.points(noa) for noa in self.settings.noa}
 
+    def finished_records(self, out: Path, log):
+        try:
+            return load_points(out)
+        except (DamagedFile, OSError):
+            return None
 
-def run_explore(settings: ExploreSettings, out="results/explore", *, progress: bool = True,
-                stop_after_updates: int | None = None, callback=None, log="stderr") -> dict:
-    """Run (or continue) an explore study into ``out``.  Returns a dict: ``complete``, ``points``
-    (count), ``rows``, ``rollouts`` (run in this call), ``wall_s``, ``rollouts_per_s``,
-    ``no_result`` (names of points none of whose repeats has a finite speed), ``diverged`` (point
-    name → non-finite rewards met by its searches, points with any) and ``records`` (the
-    point records, as :func:`load_points` reads them back).  Figures:
-    :func:`mubot_jax.study.explore_figures.write_figures`.  Arguments as
-    :func:`~mubot_jax.study.sweep.run_sweep`'s."""
-    if log == "stderr":
-        log = sys.stderr
-    out = ensure_folder(out)
-    with folder_lock(out):
-        engine.check_settings(out, settings)
-        stale = clear_stale_temp_files(out)
-        if stale and log is not None:
-            print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
-        t0 = time.perf_counter()
-        groups = {noa: settings.points(noa) for noa in settings.noa}
-        n_roll, stopped, t_opt = engine.optimise(settings, out, groups, progress=progress,
-                                                 stop_after_updates=stop_after_updates, callback=callback, log=log)
-        if stopped:
-            return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-        records = _finished_records(out, settings) if n_roll == 0 else None
-        if records is not None:
-            if log is not None:
-                print(f"explore study already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
-            return _result(records, 0, time.perf_counter() - t0, 0.0)
+    def finalise(self, out: Path, groups: dict) -> list:
+        settings = self.settings
         records, rows = [], []
         max_noa = max(settings.noa)
         for noa, points in groups.items():
-            for values, p, reps in zip(settings.point_values(noa), points, engine.analyse_group(settings, out, noa, points)):
+            analysed = engine.analyse_group(settings.protocol, out, noa, points)
+            for values, p, reps in zip(settings.point_values(noa), points, analysed):
                 rec = _point_record(values, p, reps, settings)
                 rec["settings"] = settings.to_dict()
                 atomic_write_json(out / "points" / f"{p.name}.json", rec)
@@ -339,24 +295,26 @@ def run_explore(settings: ExploreSettings, out="results/explore", *, progress: b
             "format": FORMAT, "grid": [[n, list(v)] for n, v in settings.grid],
             "points": [{**r["point"], **{k: v for k, v in r["summary"].items() if k != "thrust_total_N"},
                         "thrust_total_N": r["summary"]["thrust_total_N"]} for r in records]})
-        atomic_write_json(out / FINISHED_FILE, _finished_record(settings))
-        wall = time.perf_counter() - t0
-        rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
-        if log is not None:
-            work = f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.0f} rollouts/s)" if n_roll else "re-analysed"
-            print(f"explore done: {len(records)} points × {settings.repeats} repeats in {out}; wall {wall:.1f} s, {work}",
-                  file=log)
-        return _result(records, n_roll, wall, rate)
+        return records
+
+    def summarise(self, out: Path, records: list) -> dict:
+        return {"points": len(records), "rows": sum(len(r["repeats"]) for r in records),
+                "done": f"{len(records)} points × {self.settings.protocol.repeats} repeats",
+                **engine.failures(records, "point"), "records": records}
 
 
-def _result(records, n_roll, wall, rate) -> dict:
-    no_result = [r["point"]["name"] for r in records if r["summary"]["speed_cm_s"] is None
-                 or not math.isfinite(r["summary"]["speed_cm_s"])]
-    # non-finite rewards per point (all repeats), as run_sweep's "diverged"
-    diverged = {r["point"]["name"]: n for r in records if (n := sum(int(rp["n_invalid"]) for rp in r["repeats"]))}
-    return {"complete": True, "points": len(records), "rows": sum(len(r["repeats"]) for r in records),
-            "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "no_result": no_result,
-            "diverged": diverged, "records": records}
+def run_explore(settings: ExploreSettings, out="results/explore", *, progress: bool = True,
+                stop_after_updates: int | None = None, callback=None, log="stderr") -> dict:
+    """Run (or continue) an explore study into ``out`` (:func:`~mubot_jax.study.engine.run_study`;
+    its arguments).  Returns a dict: ``complete``, ``rollouts`` (run in this call), ``wall_s``; once
+    complete also ``rollouts_per_s``, ``points`` (count), ``rows``, ``no_result`` (names of points
+    none of whose repeats has a finite speed), ``diverged`` (point name → non-finite rewards met by
+    its searches, points with any) and ``records`` (the point records, as :func:`load_points` reads
+    them back).  Figures: :func:`mubot_jax.presentation.explore_figures.write_figures`."""
+    res = engine.run_study(ExploreStudy(settings), out, progress=progress, stop_after_updates=stop_after_updates,
+                           callback=callback, log=log)
+    res.pop("done", None)
+    return res
 
 
 def best_point(records) -> dict:

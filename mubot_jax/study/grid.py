@@ -19,7 +19,7 @@ from typing import Mapping
 
 from .. import defaults as _d
 
-#: K̂b of Table I's stiffness labels, N·mm/rad (study.protocol.STIFFNESS_PRESETS_NMM, checked there)
+#: K̂b of Table I's stiffness labels, N·mm/rad (study.cases.STIFFNESS_PRESETS_NMM, checked there)
 STIFFNESS_LABELS_NMM = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
 
 #: name → (what it is, unit, the paper's sample value(s) marked on the figures, lowest value, exclusive?)
@@ -53,12 +53,9 @@ MAX_VALUES = 1000  # per axis: beyond this a typo (a count of 1e6) is more likel
 DEFAULT_GRID_SPECS = ("noa=2,4,6", "stiffness=0.015625:0.125:15", "hm=HM-3,HM-4")
 #: Table I as a grid (the sweep's 36 cases; explore with it gives the sweep's numbers)
 SWEEP_GRID_SPECS = ("noa=2,4,6", "stiffness=H,M,L", "hm=HM-1,HM-2,HM-3,HM-4")
-#: a smoke run (< 1 min)
+#: a smoke run (< 1 min; with study.settings.QUICK_PROTOCOL)
 QUICK_GRID_SPECS = ("noa=2", "stiffness=0.03125:0.0625:3", "hm=HM-4")
 PRESETS = {"stiffness": DEFAULT_GRID_SPECS, "sweep": SWEEP_GRID_SPECS, "quick": QUICK_GRID_SPECS}
-#: the protocol of the quick preset (2 repeats × 2 updates × 8 rollouts, 1 s swims): the settings'
-#: and the command line's work estimate read it here
-QUICK_PROTOCOL = {"repeats": 2, "updates": 2, "rollouts": 8, "elite": 4, "duration": 1.0, "window": 0.5}
 
 
 def _number(text: str, name: str) -> float:

@@ -8,25 +8,24 @@ not compiles.  Each search's final policy mean (the gait the sweep reports too) 
 speed U, mean electrical power P̄_el, energy per metre and cost of transport (Eq. E4–E5).  The
 non-dominated subset — no other weight's gait is at least as fast *and* at most as costly, and
 strictly better in one — is the front; with the cost of transport as the cost it is what
-:func:`pareto_figure` draws.
+:func:`mubot_jax.presentation.pareto_figure.pareto_figure` draws.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
 
 import jax
 import numpy as np
 
-from ..defaults import PARETO_ROLLOUTS, PARETO_UPDATES, PARETO_WEIGHTS, STANDARD_GRAVITY  # noqa: F401
+from ..defaults import PARETO_ROLLOUTS, PARETO_UPDATES, PARETO_WEIGHTS, STANDARD_GRAVITY  # noqa: F401 (re-exported)
 from ..optimise import ephe
 from ..optimise.gait_space import check_search, numpy_gait, z_gaits
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict
 from ..physics.model import Model, link_constants
 from ..physics.rollout import Objective, SimOptions, batch_speed_and_power
-from .style import DOMINATED_COLOUR, FRONT_COLOUR, efficiency_label
+from .settings import PARETO_PROTOCOL
 
 #: the costs a front can be taken on (analysis keys)
 COSTS = ("cost_of_transport", "electrical_power_W", "energy_per_metre_J_m")
@@ -119,7 +118,7 @@ def pareto_front(model: Model, weights=PARETO_WEIGHTS, options: SimOptions = Sim
         raise ValueError("pareto_front sets each search's objective from its weight; options.objective must be the "
                          f"default speed objective, got {options.objective!r}")
     if config is None:
-        config = ephe.EPHEConfig(noa=model.noa, rollouts=PARETO_ROLLOUTS, elite=max(1, PARETO_ROLLOUTS // 2))
+        config = PARETO_PROTOCOL.ephe_config(model.noa)
     s_count = len(w)
     config = check_search(model.noa, config, s_count, updates=(updates, 1))
     key = jax.random.PRNGKey(0) if key is None else key
@@ -146,28 +145,3 @@ def pareto_front(model: Model, weights=PARETO_WEIGHTS, options: SimOptions = Sim
                         cost_of_transport=cot, objective_m_s=speed - w * power,
                         best_sampled_m_s=np.where(np.isfinite(best), best, np.nan), gaits=gaits,
                         front=non_dominated(speed, values[cost]), cost=cost, mass_kg=mass)
-
-
-def pareto_figure(result: ParetoResult, title: str | None = None):
-    """Speed against the front's cost (cost of transport by default), every weight a point labelled
-    with its w, the front highlighted and joined in order of cost.  A
-    :class:`matplotlib.figure.Figure` with its own canvas (no pyplot)."""
-    from matplotlib.figure import Figure
-
-    cost = np.asarray(getattr(result, result.cost), dtype=float)
-    speed = 100 * np.asarray(result.speed_m_s, dtype=float)
-    front = np.asarray(result.front, dtype=bool)
-    fig = Figure(figsize=(6.5, 4.5), layout="constrained")
-    ax = fig.subplots()
-    ax.plot(cost[~front], speed[~front], "o", color=DOMINATED_COLOUR, ls="none", label="dominated")
-    order = np.flatnonzero(front)[np.argsort(cost[front])]
-    ax.plot(cost[order], speed[order], "o-", color=FRONT_COLOUR, mec="k", label="Pareto front (non-dominated)")
-    for x, y, w in zip(cost, speed, result.weights):
-        if math.isfinite(x) and math.isfinite(y):
-            ax.annotate(f"w={w:g}", (x, y), textcoords="offset points", xytext=(4, 4), fontsize=7)
-    ax.set_xlabel(efficiency_label(result.cost))
-    ax.set_ylabel(efficiency_label("speed_cm_s"))
-    ax.legend(fontsize=8, loc="best")
-    ax.set_title(title or "speed against cost: one EPHE search per power weight w ((m/s)/W), J = U − w·P̄_el",
-                 fontsize=9)
-    return fig

@@ -3,7 +3,7 @@
 Python API::
 
     from mubot_jax.study.sweep import SweepSettings, run_sweep
-    from mubot_jax.study.report import write_report
+    from mubot_jax.campaign.report import write_report
     run_sweep(SweepSettings(), "results/sweep")            # the paper protocol
     write_report("results/sweep")                          # Figs. 4-7 and summary.md
     run_sweep(SweepSettings.quick(), "/tmp/q")             # a smoke run
@@ -18,111 +18,105 @@ where it stopped and gives bit-identical results.  Results-folder layout: docs/e
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import json
 import math
-import sys
-import time
 from pathlib import Path
 
 import jax.numpy as jnp
 import numpy as np
 
-from ..defaults import DEFAULT_UPDATES, DT, DURATION, SWEEP_REPEATS, WINDOW
-from ..optimise import ephe
 from . import engine
-from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS, settings_hash
-from .io import DamagedFile, atomic_write_json, clear_stale_temp_files, ensure_folder, folder_lock, read_json, write_csv
-from .protocol import (COIL_RESISTANCE, DEFAULT_PRESSURE_PLANES, DEFAULT_STIFFNESS_SCALE, FIN_STIFFNESS_RATIO,
-                       HM_ORDER, HYDRO_PRESETS,
-                       NOA_ORDER, PAPER_AR, PAPER_CD, PAPER_CF, PRESSURE_PLANES, STIFFNESS_ORDER, case_model,
-                       case_name, normalized_stiffness_nmm, parse_hm, parse_stiffness_scale,
+from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS
+from ..io import DamagedFile, atomic_write_json, read_json, write_csv
+from .cases import (COIL_RESISTANCE, FIN_STIFFNESS_RATIO, HM_ORDER, HYDRO_PRESETS, NOA_ORDER, PAPER_AR, PAPER_CD,
+                       PAPER_CF, STIFFNESS_ORDER, case_name, k_hat_nmm, make_model, parse_hm,
                        static_joint_amplitude_rad)
+from .settings import ModelOptions, SearchProtocol, split_fields
 
 SettingsMismatch = engine.SettingsMismatch  # the results folder was made with different settings
 FORMAT_VERSION = 1
 #: Settings added to format 1 after its first folders were written, with the value a folder whose
 #: settings.json lacks the key was made with (the model before the option existed).
 LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "fin_stiffness_ratio": FIN_STIFFNESS_RATIO}
+#: the design every case shares (the Table I cases differ in NoA, stiffness and HM only)
+DESIGN_FIELDS = ("ar", "cf", "cd", "resistance", "fin_stiffness_ratio")
+#: settings.json's layout (flat, in the order folders have always had it)
+_DICT_ORDER = ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
+               "ar", "cf", "cd", "resistance", "amplitude_max", "frequency_min", "frequency_max", "sigma_floor",
+               "negative_rewards", "pressure_planes", "stiffness_scale", "fin_stiffness_ratio")
 
 
-@dataclasses.dataclass(frozen=True)
-class SweepSettings(engine.Protocol):
-    """Everything that determines a sweep's results (stored as ``settings.json``)."""
+@dataclasses.dataclass(frozen=True, init=False)
+class SweepSettings:
+    """Everything that determines a sweep's results (stored as ``settings.json``).
+
+    noa, stiffness, hm: the Table I cases (their product; one value may be given bare).
+    ar, cf, cd, resistance, fin_stiffness_ratio: the design every case shares.
+    protocol: the :class:`~mubot_jax.study.settings.SearchProtocol` (the paper's by default).
+    model_options: the :class:`~mubot_jax.study.settings.ModelOptions` (pressure planes, stiffness scale).
+    Any protocol or model-option field may also be given by name (``SweepSettings(updates=5,
+    pressure_planes="no_nose")``), changing the given or default object; :func:`dataclasses.replace`
+    takes them the same way.
+    """
 
     noa: tuple = NOA_ORDER
     stiffness: tuple = STIFFNESS_ORDER
     hm: tuple = HM_ORDER
-    repeats: int = SWEEP_REPEATS
-    updates: int = DEFAULT_UPDATES
-    rollouts: int = ephe.DEFAULT_ROLLOUTS
-    elite: int = ephe.DEFAULT_ELITE
-    duration: float = DURATION
-    window: float = WINDOW
-    dt: float = DT
-    seed: int = 0
     ar: float = PAPER_AR
     cf: float = PAPER_CF
     cd: float = PAPER_CD
     resistance: float = COIL_RESISTANCE
-    amplitude_max: float = ephe.AMPLITUDE_MAX
-    frequency_min: float = ephe.FREQUENCY_MIN
-    frequency_max: float = ephe.FREQUENCY_MAX
-    sigma_floor: float = ephe.SIGMA_FLOOR
-    negative_rewards: str = "shift"
-    pressure_planes: str = DEFAULT_PRESSURE_PLANES
-    stiffness_scale: str = DEFAULT_STIFFNESS_SCALE
     fin_stiffness_ratio: float = FIN_STIFFNESS_RATIO
+    protocol: SearchProtocol = SearchProtocol()
+    model_options: ModelOptions = ModelOptions()
 
-    def __post_init__(self):
-        for name in ("noa", "stiffness", "hm"):  # one value may be given bare: noa=4, stiffness="H"
-            v = getattr(self, name)
+    def __init__(self, noa=NOA_ORDER, stiffness=STIFFNESS_ORDER, hm=HM_ORDER, ar=PAPER_AR, cf=PAPER_CF, cd=PAPER_CD,
+                 resistance=COIL_RESISTANCE, fin_stiffness_ratio=FIN_STIFFNESS_RATIO, protocol=None,
+                 model_options=None, **fields):
+        protocol, model_options, unknown = split_fields(dict(fields), protocol, model_options)
+        if unknown:
+            raise TypeError(f"SweepSettings got unknown field(s): {', '.join(sorted(unknown))}")
+        values = dict(noa=noa, stiffness=stiffness, hm=hm)
+        for name, v in values.items():  # one value may be given bare: noa=4, stiffness="H"
             if isinstance(v, (str, int, np.integer)):
-                object.__setattr__(self, name, (v,))
+                values[name] = (v,)
             elif not isinstance(v, (tuple, list)):
                 raise ValueError(f"{name} must be a value or a tuple of values, got {v!r}")
-        if any(isinstance(n, bool) or not isinstance(n, (int, np.integer)) for n in self.noa):
-            raise ValueError(f"noa must be distinct integers >= 1, got {self.noa!r}")
-        noa = tuple(int(n) for n in self.noa)
-        if not noa or any(n < 1 for n in noa) or len(set(noa)) != len(noa):
-            raise ValueError(f"noa must be distinct integers >= 1, got {self.noa!r}")
-        object.__setattr__(self, "noa", noa)
-        st = tuple(str(s).strip().upper() for s in self.stiffness)
-        bad = [s for s in st if s not in STIFFNESS_ORDER]
-        if not st or bad or len(set(st)) != len(st):
-            raise ValueError(f"stiffness must be distinct values of H, M, L, got {self.stiffness!r}")
-        object.__setattr__(self, "stiffness", st)
-        hm = [parse_hm(h) for h in self.hm]
-        if not hm or len(set(hm)) != len(hm):
-            raise ValueError(f"hm must be distinct, got {self.hm!r}")
-        object.__setattr__(self, "hm", tuple(hm))
-        self.check_protocol(self.noa[0])  # counts, seed, EPHE bounds, swim times, the drive's resolution
-        if not (isinstance(self.resistance, (int, float)) and math.isfinite(self.resistance) and self.resistance > 0):
-            raise ValueError(f"resistance must be a finite number of ohms > 0, got {self.resistance!r}")
-        if self.pressure_planes not in PRESSURE_PLANES:
-            raise ValueError(f"pressure_planes must be one of {', '.join(PRESSURE_PLANES)}, got {self.pressure_planes!r}")
-        object.__setattr__(self, "stiffness_scale", parse_stiffness_scale(self.stiffness_scale))
-        for name in ("ar", "cf", "cd", "fin_stiffness_ratio"):
-            v = getattr(self, name)
+        if any(isinstance(n, bool) or not isinstance(n, (int, np.integer)) for n in values["noa"]):
+            raise ValueError(f"noa must be distinct integers >= 1, got {noa!r}")
+        noas = tuple(int(n) for n in values["noa"])
+        if not noas or any(n < 1 for n in noas) or len(set(noas)) != len(noas):
+            raise ValueError(f"noa must be distinct integers >= 1, got {noa!r}")
+        st = tuple(str(s).strip().upper() for s in values["stiffness"])
+        if not st or any(s not in STIFFNESS_ORDER for s in st) or len(set(st)) != len(st):
+            raise ValueError(f"stiffness must be distinct values of H, M, L, got {stiffness!r}")
+        hms = tuple(parse_hm(h) for h in values["hm"])
+        if not hms or len(set(hms)) != len(hms):
+            raise ValueError(f"hm must be distinct, got {hm!r}")
+        if not (isinstance(resistance, (int, float)) and math.isfinite(resistance) and resistance > 0):
+            raise ValueError(f"resistance must be a finite number of ohms > 0, got {resistance!r}")
+        design = {"ar": ar, "cf": cf, "cd": cd, "fin_stiffness_ratio": fin_stiffness_ratio}
+        for name, v in design.items():
             if not (isinstance(v, (int, float)) and math.isfinite(v) and v >= (0 if name != "ar" else 1e-9)):
                 raise ValueError(f"{name} must be a finite number {'> 0' if name == 'ar' else '>= 0'}, got {v!r}")
-            object.__setattr__(self, name, float(v))
+        for name, v in (("noa", noas), ("stiffness", st), ("hm", hms), ("resistance", resistance),
+                        *((k, float(v)) for k, v in design.items()), ("protocol", protocol),
+                        ("model_options", model_options)):
+            object.__setattr__(self, name, v)
 
     @classmethod
     def quick(cls, **overrides) -> "SweepSettings":
         """A smoke preset (< 1 minute): NoA 2, 2 cases, 2 repeats, 2 updates × 8 rollouts, 1 s swims."""
-        base = dict(noa=(2,), stiffness=("H",), hm=("HM-3", "HM-4"), repeats=2, updates=2, rollouts=8,
-                    elite=4, duration=1.0, window=0.5)
-        base.update(overrides)
-        return cls(**base)
+        base = dict(noa=(2,), stiffness=("H",), hm=("HM-3", "HM-4"), protocol=SearchProtocol.quick())
+        return cls(**{**base, **overrides})
 
     def cases(self):
         return [(s, h) for s in self.stiffness for h in self.hm]
 
     def to_dict(self) -> dict:
-        d = dataclasses.asdict(self)
-        d = {k: list(v) if isinstance(v, tuple) else v for k, v in d.items()}
+        flat = {**{k: getattr(self, k) for k in ("noa", "stiffness", "hm", *DESIGN_FIELDS)},
+                **dataclasses.asdict(self.protocol), **dataclasses.asdict(self.model_options)}
+        d = {k: list(flat[k]) if isinstance(flat[k], tuple) else flat[k] for k in _DICT_ORDER}
         d["dtype"] = jnp.dtype(jnp.result_type(float)).name
         d["format"] = FORMAT_VERSION
         return d
@@ -134,24 +128,14 @@ def check_settings(out: Path, settings: SweepSettings) -> dict:
     return engine.check_settings(out, settings, legacy=LEGACY_SETTINGS)
 
 
-def _checkpoint_path(out: Path, noa: int) -> Path:
-    return engine.checkpoint_path(out, noa)
-
-
-def _load_checkpoint(path: Path, settings: "SweepSettings", noa: int):
-    """A group's checkpoint, checked (:func:`mubot_jax.study.engine.load_checkpoint`)."""
-    return engine.load_checkpoint(path, settings, noa, len(settings.cases()))
-
-
-# ---- one NoA group -------------------------------------------------------------------------------
+# ---- the cases ----------------------------------------------------------------------------------
 
 
 def settings_case_model(settings: SweepSettings, noa: int, stiffness: str, hm: str):
-    """The model of one case under ``settings`` (AR, C_f, C_d, R, the stiffness scale and the
-    pressure planes from the settings)."""
-    return case_model(noa, stiffness, hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
-                      resistance=settings.resistance, stiffness_scale=settings.stiffness_scale,
-                      pressure_planes=settings.pressure_planes, fin_stiffness_ratio=settings.fin_stiffness_ratio)
+    """The model of one case under ``settings`` (the shared design and the model options)."""
+    return make_model(noa, stiffness, hm, ar=settings.ar, cf=settings.cf, cd=settings.cd,
+                      resistance=settings.resistance, fin_stiffness_ratio=settings.fin_stiffness_ratio,
+                      options=settings.model_options)
 
 
 def case_points(settings: SweepSettings, noa: int) -> list:
@@ -165,10 +149,11 @@ def case_points(settings: SweepSettings, noa: int) -> list:
 # ---- finalisation: per-case analyses, JSON, CSV --------------------------------------------------
 
 
-def _finalize_group(settings, out, noa):
-    points = case_points(settings, noa)
-    rows = []
-    for ((s, h), point, reps) in zip(settings.cases(), points, engine.analyse_group(settings, out, noa, points)):
+def _finalize_group(settings, out, noa, points):
+    """Analyse one finished NoA group, write its case records; returns (records, results.csv rows)."""
+    records, rows = [], []
+    for ((s, h), point, reps) in zip(settings.cases(), points,
+                                      engine.analyse_group(settings.protocol, out, noa, points)):
         model = point.model
         bl = float(model.body_length)
         best = engine.best_repeat(reps)
@@ -193,21 +178,22 @@ def _finalize_group(settings, out, noa):
             **{k: ab.get(k) for k in EFFICIENCY_KEYS},
         }
         ca, cp = HYDRO_PRESETS[h]
-        static_joint = static_joint_amplitude_rad(model, settings.amplitude_max)  # the regime parameter
+        static_joint = static_joint_amplitude_rad(model, settings.protocol.amplitude_max)  # the regime parameter
         record = {
             "case": {"name": case_name(noa, s, h), "noa": noa, "stiffness": s, "hm": h, "ca": ca, "cp": cp,
-                     "k_hat_nmm": float(normalized_stiffness_nmm(model, settings.stiffness_scale)),
+                     "k_hat_nmm": float(k_hat_nmm(model, settings.model_options)),
                      "ar": settings.ar, "cf": settings.cf,
                      "cd": settings.cd, "segment_length_m": float(model.segment_length), "body_length_m": bl,
-                     "stiffness_scale": settings.stiffness_scale, "stiffness_nm_per_rad": float(model.joint_stiffness),
+                     "stiffness_scale": settings.model_options.stiffness_scale, "stiffness_nm_per_rad": float(model.joint_stiffness),
                      "static_joint_amplitude_rad": static_joint,
-                     "pressure_planes": settings.pressure_planes,
+                     "pressure_planes": settings.model_options.pressure_planes,
                      "fin_stiffness_ratio": settings.fin_stiffness_ratio},
             "settings": settings.to_dict(),
             "summary": summary,
             "repeats": reps,
         }
         atomic_write_json(out / "cases" / f"{case_name(noa, s, h)}.json", record)
+        records.append(record)
         for rp in reps:
             a = rp["analysis"]
             rows.append({
@@ -229,7 +215,7 @@ def _finalize_group(settings, out, noa):
                 "static_joint_amplitude_rad": static_joint,
                 **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in EFFICIENCY_COLUMNS.items()},
             })
-    return rows
+    return records, rows
 
 
 
@@ -301,118 +287,58 @@ def read_case(path) -> dict:
     return rec
 
 
-def cases_without_result(out, settings: "SweepSettings") -> list:
-    """Names of the cases of a finished sweep in ``out`` none of whose repeats has a finite speed
-    (every rollout diverged or was invalid)."""
-    names = [case_name(n, s, h) for n in settings.noa for s, h in settings.cases()]
-    return [n for n in names if read_case(Path(out) / "cases" / f"{n}.json")["summary"]["speed_cm_s"] is None]
-
-
-def diverged_counts(rows) -> dict:
-    """Case name → non-finite rewards its searches met (all repeats), for the cases with any, from
-    ``results.csv``-shaped rows.  EPHE ranks only the finite rewards, so such a case was searched
-    over part of its gait space only; the CLI says so."""
-    counts: dict[str, int] = {}
-    for r in rows:
-        if int(r["n_invalid"]):
-            name = case_name(int(r["noa"]), r["stiffness"], r["hm"])
-            counts[name] = counts.get(name, 0) + int(r["n_invalid"])
-    return counts
-
-
-#: written last, after every case file and ``results.csv``: the sweep is finished and analysed.
-FINISHED_FILE = "finished.json"
-#: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change, so that finished
-#: folders are re-analysed once by the new code instead of being served stale
+FINISHED_FILE = engine.FINISHED_FILE
+#: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change (:class:`~engine.Study`)
 ANALYSIS_VERSION = 4  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency
 
 
-def _finished_record(settings: SweepSettings) -> dict:
-    return {"settings_hash": settings_hash(settings.to_dict()), "analysis_version": ANALYSIS_VERSION}
+class SweepStudy(engine.Study):
+    """The Table I sweep as a study of the engine: one point per case, case records, results.csv."""
 
+    noun = "sweep"
+    analysis_version = ANALYSIS_VERSION
+    legacy_settings = LEGACY_SETTINGS
 
-def _mark_finished(out: Path, settings: SweepSettings) -> None:
-    atomic_write_json(out / FINISHED_FILE, _finished_record(settings))
+    def groups(self) -> dict:
+        return {noa: case_points(self.settings, noa) for noa in self.settings.noa}
 
+    def finished_records(self, out: Path, log):
+        records = []
+        for n in self.settings.noa:
+            for s, h in self.settings.cases():
+                path = out / "cases" / f"{case_name(n, s, h)}.json"
+                if not path.is_file():
+                    return None
+                try:
+                    records.append(read_case(path))
+                except DamagedFile as exc:
+                    if log is not None:
+                        print(f"{exc.args[0].split(';')[0]}; re-analysing the sweep from its checkpoints", file=log)
+                    return None
+        return records
 
-def _is_finished(out: Path, settings: SweepSettings, log=None) -> bool:
-    """True when ``out`` holds a finished sweep of ``settings`` analysed by this code version, with
-    every case record readable.  A damaged case record makes it False (the analysis is redone from
-    the checkpoints, which rewrites the record) and is reported on ``log``."""
-    try:
-        rec = json.loads((out / FINISHED_FILE).read_text())
-    except (OSError, ValueError):
-        return False
-    if rec != _finished_record(settings) or not (out / "results.csv").is_file():
-        return False
-    for n in settings.noa:
-        for s, h in settings.cases():
-            path = out / "cases" / f"{case_name(n, s, h)}.json"
-            if not path.is_file():
-                return False
-            try:
-                read_case(path)
-            except DamagedFile as exc:
-                if log is not None:
-                    print(f"{exc.args[0].split(';')[0]}; re-analysing the sweep from its checkpoints", file=log)
-                return False
-    return True
+    def finalise(self, out: Path, groups: dict) -> list:
+        records, rows = [], []
+        for noa, points in groups.items():
+            recs, group_rows = _finalize_group(self.settings, out, noa, points)
+            records += recs
+            rows += group_rows
+        write_csv(out / "results.csv", _csv_rows(rows, max(self.settings.noa)))
+        return records
+
+    def summarise(self, out: Path, records: list) -> dict:
+        rows = sum(len(r["repeats"]) for r in records)
+        return {"rows": rows, "done": f"{rows} case×repeat rows", **engine.failures(records, "case")}
 
 
 def run_sweep(settings: SweepSettings, out="results/sweep", *, progress: bool = True,
               stop_after_updates: int | None = None, callback=None, log="stderr") -> dict:
-    """Run (or continue) a sweep into ``out``: checkpoints, ``cases/*.json`` and ``results.csv``.
-    Returns a dict with ``complete`` and timing; once complete also ``no_result`` (cases none of
-    whose repeats has a finite speed) and ``diverged`` (:func:`diverged_counts`).  Figures and
-    ``summary.md`` are the report's
-    (:func:`mubot_jax.study.report.write_report`).
-
-    ``stop_after_updates``: stop (after checkpointing) once this many updates ran in this call —
-    a test hook that simulates an interruption.  ``callback(noa, update)`` runs after each update's
-    checkpoint (raising in it interrupts the sweep; rerunning continues).  ``log``: where progress and
-    the closing line go — ``"stderr"`` (the default: ``sys.stderr`` at the time of the call, not of
-    the import), a text stream, or None for silence.
-    """
-    if log == "stderr":
-        log = sys.stderr
-    out = ensure_folder(out)
-    with folder_lock(out):  # a second run on this folder is refused, not raced
-        return _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log)
-
-
-def _run_sweep_locked(settings, out, progress, stop_after_updates, callback, log) -> dict:
-    check_settings(out, settings)
-    stale = clear_stale_temp_files(out)
-    if stale and log is not None:
-        print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
-    n_groups = len(settings.noa)
-    t0 = time.perf_counter()
-    groups = {noa: case_points(settings, noa) for noa in settings.noa}
-    n_roll, stopped, t_opt = engine.optimise(settings, out, groups, progress=progress,
-                                             stop_after_updates=stop_after_updates, callback=callback, log=log)
-    if stopped:
-        return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-    if n_roll == 0 and _is_finished(out, settings, log):
-        # finished earlier and analysed by this version of the analysis: nothing to redo
-        if log is not None:
-            print(f"sweep already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
-        return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
-                "rows": len(settings.cases()) * settings.repeats * n_groups,
-                "no_result": cases_without_result(out, settings),
-                "diverged": diverged_counts(csv.DictReader((out / "results.csv").open(newline="")))}
-    rows = []
-    for noa in settings.noa:
-        rows += _finalize_group(settings, out, noa)
-    write_csv(out / "results.csv", _csv_rows(rows, max(settings.noa)))
-    _mark_finished(out, settings)
-    wall = time.perf_counter() - t0
-    rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
-    if log is not None:
-        work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
-                "no updates left to run (finished earlier; re-analysed)")
-        print(f"sweep done: {len(rows)} case×repeat rows in {out}; wall {wall:.1f} s, {work}", file=log)
-    # the cases none of whose repeats has a finite speed, from the rows just written (no re-read)
-    ok = {(r["noa"], r["stiffness"], r["hm"]) for r in rows if math.isfinite(r["speed_cm_s"])}
-    no_result = [case_name(n, s, h) for n in settings.noa for s, h in settings.cases() if (n, s, h) not in ok]
-    return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, "rows": len(rows),
-            "no_result": no_result, "diverged": diverged_counts(rows)}
+    """Run (or continue) a sweep into ``out``: checkpoints, ``cases/*.json`` and ``results.csv``
+    (:func:`~mubot_jax.study.engine.run_study`; its arguments).  Returns a dict with ``complete`` and
+    timing; once complete also ``rows``, ``no_result`` (cases none of whose repeats has a finite
+    speed) and ``diverged`` (case name → non-finite rewards its searches met, cases with any).
+    Figures and ``summary.md`` are the report's (:func:`mubot_jax.campaign.report.write_report`)."""
+    res = engine.run_study(SweepStudy(settings), out, progress=progress, stop_after_updates=stop_after_updates,
+                           callback=callback, log=log)
+    res.pop("done", None)
+    return res

@@ -24,17 +24,17 @@ rerunning continues where it stopped.
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
 
 import numpy as np
 
-from .io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
-from .protocol import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
+from ..io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
+from ..study.cases import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
 from .report import load_cases, write_report
-from .sweep import SweepSettings, read_case, run_sweep
+from ..presentation.style import format_number
+from ..study.sweep import SweepSettings, read_case, run_sweep
 
 #: voltage caps tried by the fit, V
 FIT_GRID_V = (2.0, 2.5, 3.0, 3.5, 4.0, 5.0)
@@ -45,7 +45,7 @@ FIT_TARGET_CM_S = PAPER["fastest"]["speed_cm_s"]
 
 def variations(base: SweepSettings) -> dict:
     """The one-at-a-time changes of the sensitivity table: name -> SweepSettings."""
-    e, r = base.amplitude_max, base.resistance
+    e, r = base.protocol.amplitude_max, base.resistance
     rep = dataclasses.replace
     return {
         "baseline": base,
@@ -133,7 +133,7 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
         rows.append({"amplitude_max_V": float(e), **case_speed(folder, noa, stiffness, hm)})
     e_fit = interpolate_crossing([r["amplitude_max_V"] for r in rows], [r["speed_cm_s"] for r in rows], target_cm_s)
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target_cm_s, "resistance_ohm": base.resistance,
-            "frequency_band_Hz": [base.frequency_min, base.frequency_max], "grid": rows,
+            "frequency_band_Hz": [base.protocol.frequency_min, base.protocol.frequency_max], "grid": rows,
             "amplitude_max_V": None if e_fit is None else round(e_fit, 2)}
 
 
@@ -183,8 +183,8 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
                 # the step moved the speed away from the target: speed is not monotonic in the cap
                 # here (e.g. joints folding over at large amplitude)
                 return None, None, (f"the speed moved away from {target:g} cm/s as the cap went from "
-                                    f"{cap:g} to {round(nxt, 3):g} V ({_fmt_speed(speed)} → "
-                                    f"{_fmt_speed(s2)} cm/s)")
+                                    f"{cap:g} to {round(nxt, 3):g} V ({format_number(speed)} → "
+                                    f"{format_number(s2)} cm/s)")
             cap, speed = nxt, s2
         return None, None, f"no bracket of {target:g} cm/s within {max_steps} steps of ×{step:g}"
 
@@ -200,10 +200,6 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
         note = f"{note}: no cap fits"
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
             "amplitude_max_V": None if fitted is None else round(fitted, 2), "note": note}
-
-
-def _fmt_speed(v) -> str:
-    return f"{v:.3g}" if math.isfinite(v) else "–"
 
 
 def summarize_sweep(out) -> dict:
@@ -271,8 +267,8 @@ def sensitivity_study(base: SweepSettings, out, *, progress: bool = True, only=N
         run_sweep(s, folder, progress=progress)
         write_report(folder)
         r = summarize_sweep(folder)
-        r.update(folder=str(folder), resistance_ohm=s.resistance, amplitude_max_V=s.amplitude_max,
-                 frequency_band_Hz=[s.frequency_min, s.frequency_max])
+        r.update(folder=str(folder), resistance_ohm=s.resistance, amplitude_max_V=s.protocol.amplitude_max,
+                 frequency_band_Hz=[s.protocol.frequency_min, s.protocol.frequency_max])
         if ref is None:
             ref = r
         names = list(ref["speeds_cm_s"])
@@ -280,10 +276,6 @@ def sensitivity_study(base: SweepSettings, out, *, progress: bool = True, only=N
                                              [r["speeds_cm_s"].get(n, np.nan) for n in names])
         rows[name] = r
     return rows
-
-
-def _f(x, nd=3):
-    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
 def _short(name):  # noa6_H_HM-4 -> 6/HM-4/H; "–" for no case
@@ -309,8 +301,8 @@ def markdown(fit: dict | None, rows: dict) -> str:
                   "EPHE protocol per voltage cap:", "", "| e_max V | best cm/s | mean cm/s | BL/s | f Hz |",
                   "| --- | --- | --- | --- | --- |"]
         for g in fit["grid"]:
-            lines.append(f"| {g['amplitude_max_V']:g} | {_f(g['speed_cm_s'])} | {_f(g['speed_cm_s_mean'])} | "
-                         f"{_f(g['speed_BL_s'])} | {_f(g['frequency_Hz'])} |")
+            lines.append(f"| {g['amplitude_max_V']:g} | {format_number(g['speed_cm_s'])} | {format_number(g['speed_cm_s_mean'])} | "
+                         f"{format_number(g['speed_BL_s'])} | {format_number(g['frequency_Hz'])} |")
         if fit["amplitude_max_V"] is None:
             lines += ["", "The grid does not bracket the target: no cap fitted (widen the grid).", ""]
         else:
@@ -327,9 +319,9 @@ def markdown(fit: dict | None, rows: dict) -> str:
             lines.append(
                 f"| {name} | {r['resistance_ohm']:g} | {r['amplitude_max_V']:.3g} | "
                 f"{r['frequency_band_Hz'][0]:g}–{r['frequency_band_Hz'][1]:g} | "
-                f"{_short(fa['case'])} {_f(fa['speed_cm_s'])} | {_short(sl['case'])} {_f(sl['speed_cm_s'])} | "
-                f"{_f(r.get('paper_fastest', {}).get('speed_cm_s'))} | {_f(r.get('paper_slowest', {}).get('speed_cm_s'))} | "
-                f"{_f(r['spearman_vs_baseline'], 2)} | {' > '.join(r['hm_order'])} | {r['speed_rises_with_noa']} | "
+                f"{_short(fa['case'])} {format_number(fa['speed_cm_s'])} | {_short(sl['case'])} {format_number(sl['speed_cm_s'])} | "
+                f"{format_number(r.get('paper_fastest', {}).get('speed_cm_s'))} | {format_number(r.get('paper_slowest', {}).get('speed_cm_s'))} | "
+                f"{format_number(r['spearman_vs_baseline'], 2)} | {' > '.join(r['hm_order'])} | {r['speed_rises_with_noa']} | "
                 f"{r['BL_s_falls_with_noa']} | {'; '.join(f'{h}: {m}' for h, m in r['balancing'].items())} |")
     lines.append("")
     return "\n".join(lines)

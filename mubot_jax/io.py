@@ -1,4 +1,4 @@
-"""The package's file I/O: atomic writes (bytes, JSON, CSV, figures) and JSON-ready values.
+"""The package's file I/O: atomic writes (bytes, JSON, CSV, figures, movies) and JSON-ready values.
 
 Every results file is written to a temporary file in the same folder, flushed and fsynced, then
 renamed over the target, so a crash or a kill leaves either the old file or the new one.
@@ -32,15 +32,49 @@ def atomic_write_bytes(path, data: bytes) -> None:
     """Write ``data`` to ``path`` atomically (temp file in the same folder, fsync, os.replace)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp", dir=path.parent)
-    try:
-        # mkstemp makes the file 0600; a results file gets the mode any tool would give it (0666 less
-        # the user's umask), so that sharing a results folder works as the user set it up
-        os.fchmod(fd, 0o666 & ~_umask())
+
+    def fill(fd, tmp):
         with os.fdopen(fd, "wb") as f:
             f.write(data)
             f.flush()
             os.fsync(f.fileno())
+
+    _atomic_replace(path, fill, "", str(path))
+
+
+def atomic_write_with(path, write) -> None:
+    """Write ``path`` atomically through ``write(tmp)``, a callback that writes the whole file under
+    the temp name ``tmp`` it is given (for writers that want a file name, not bytes: matplotlib's
+    movie writers).  ``tmp`` is in ``path``'s folder, named as :func:`atomic_write_bytes` names its
+    temp files but ending in ``path``'s suffix (``.<name>.<8 random chars>.tmp.gif``: writers such
+    as Pillow and ffmpeg take the format from it), so :func:`clear_stale_temp_files` knows it.  It
+    exists (empty) when ``write`` is called; once ``write`` returns it is fsynced and renamed over
+    ``path``, and when ``write`` raises it is deleted."""
+    name = str(path)
+    path = Path(path)
+
+    def fill(fd, tmp):
+        os.close(fd)
+        write(tmp)
+        fd = os.open(tmp, os.O_RDONLY)
+        try:
+            os.fsync(fd)
+        finally:
+            os.close(fd)
+
+    _atomic_replace(path, fill, path.suffix, name)
+
+
+def _atomic_replace(path: Path, fill, suffix: str, name: str) -> None:
+    """The one atomic write: a temp file beside ``path`` (``.<name>.<8 random chars>.tmp<suffix>``),
+    filled and closed by ``fill(fd, tmp)``, renamed over ``path``; deleted when anything fails (an
+    OSError that names no file is raised naming ``name``, the target)."""
+    fd, tmp = tempfile.mkstemp(prefix="." + path.name + ".", suffix=".tmp" + suffix, dir=path.parent)
+    try:
+        # mkstemp makes the file 0600; a results file gets the mode any tool would give it (0666 less
+        # the user's umask), so that sharing a results folder works as the user set it up
+        os.fchmod(fd, 0o666 & ~_umask())
+        fill(fd, tmp)
         os.replace(tmp, path)
     except BaseException as exc:
         try:
@@ -48,7 +82,7 @@ def atomic_write_bytes(path, data: bytes) -> None:
         except FileNotFoundError:
             pass
         if isinstance(exc, OSError) and not exc.filename:  # e.g. ENOSPC from write(): name the target
-            raise OSError(exc.errno, exc.strerror or str(exc), str(path)) from exc
+            raise OSError(exc.errno, exc.strerror or str(exc), name) from exc
         raise
     try:  # make the rename durable
         dfd = os.open(path.parent, os.O_RDONLY)
@@ -60,14 +94,16 @@ def atomic_write_bytes(path, data: bytes) -> None:
         pass
 
 
-#: the temp files :func:`atomic_write_bytes` makes: ``.<name>.<mkstemp's 8 random chars>.tmp``
-_TEMP_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp$")
+#: the temp files :func:`atomic_write_bytes` makes: ``.<name>.<mkstemp's 8 random chars>.tmp``, and
+#: :func:`atomic_write_with`'s, which end in the target's suffix as well (``….tmp.gif``)
+_TEMP_NAME = re.compile(r"^\..+\.[A-Za-z0-9_]{8}\.tmp(\.[^.]+)?$")
 #: a temp file older than this is a crash's leftover: a live atomic write lasts milliseconds
 STALE_TEMP_S = 60.0
 
 
 def is_temp_file(path) -> bool:
-    """True for a temp file of :func:`atomic_write_bytes` (live or left by a crash)."""
+    """True for a temp file of :func:`atomic_write_bytes` or :func:`atomic_write_with` (live or
+    left by a crash)."""
     return bool(_TEMP_NAME.match(Path(path).name))
 
 
@@ -77,7 +113,7 @@ def clear_stale_temp_files(folder, *, older_than_s: float = STALE_TEMP_S) -> lis
     folder = Path(folder)
     now = time.time()
     removed = []
-    for p in folder.rglob(".*.tmp") if folder.is_dir() else ():
+    for p in folder.rglob(".*.tmp*") if folder.is_dir() else ():
         try:
             if p.is_file() and is_temp_file(p) and now - p.stat().st_mtime > older_than_s:
                 p.unlink()

@@ -17,25 +17,19 @@ dotted vertical lines, so a dense study reads against the three samples the pape
 
 from __future__ import annotations
 
+import functools
 from pathlib import Path
 
 import numpy as np
 
-from .grid import PARAMETERS, STIFFNESS_LABELS_NMM
-from .io import ensure_folder, save_figure
-from .style import HM_COLOURS, MECHANISM_COLOURS, mechanism_label
+from ..study.grid import PARAMETERS, STIFFNESS_LABELS_NMM
+from ..io import ensure_folder, save_figure
+from .style import HM_COLOURS, MECHANISM_COLOURS, format_number, mechanism_label, new_figure
 
 NOA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
 HM_STYLES = {"HM-1": ":", "HM-2": "-.", "HM-3": "--", "HM-4": "-"}
 AXIS_LABELS = {"stiffness": "K̂b, N·mm/rad", "fin_ratio": "Γ(N+1)", "ar": "AR", "ca": "C_a", "cp": "C_p",
                "cf": "C_f", "cd": "C_d", "resistance": "R, Ω", "cap": "voltage cap e_max, V"}
-
-
-def _figure(nrows, ncols, figsize):
-    from matplotlib.figure import Figure
-
-    fig = Figure(figsize=figsize, layout="constrained")
-    return fig, fig.subplots(nrows, ncols, squeeze=False)
 
 
 def _x(record, name) -> float:
@@ -109,7 +103,7 @@ def lines_figure(records, grid):
     n = len(panels) + len(SPLIT)  # + the thrust split
     ncols = 3
     nrows = -(-n // ncols)
-    fig, axes = _figure(nrows, ncols, (4.2 * ncols, 3.2 * nrows))
+    fig, axes = new_figure(nrows, ncols, (4.2 * ncols, 3.2 * nrows))
     lines = _groups(records, grid, along)
     noas = sorted({k[0] for k in lines})
     for (title, key), ax in zip(panels, axes.flat):
@@ -159,7 +153,7 @@ def heatmap_figure(records, grid):
     combos = sorted({(r["point"]["noa"], r["point"]["hm"]) for r in records})
     ncols = min(3, len(combos))
     nrows = -(-len(combos) // ncols)
-    fig, axes = _figure(nrows, ncols, (4.4 * ncols, 3.6 * nrows))
+    fig, axes = new_figure(nrows, ncols, (4.4 * ncols, 3.6 * nrows))
     for (noa, hm), ax in zip(combos, axes.flat):
         recs = [r for r in records if (r["point"]["noa"], r["point"]["hm"]) == (noa, hm)]
         xs = sorted({_x(r, a) for r in recs})
@@ -201,7 +195,7 @@ def _edges(v):
 
 def bars_figure(records):
     """Best speed per point (grids without a continuous axis)."""
-    fig, axes = _figure(1, 1, (max(4.0, 0.5 * len(records) + 2), 3.4))
+    fig, axes = new_figure(1, 1, (max(4.0, 0.5 * len(records) + 2), 3.4))
     ax = axes[0, 0]
     speeds = [np.nan if r["summary"]["speed_cm_s"] is None else r["summary"]["speed_cm_s"] for r in records]
     colours = [HM_COLOURS.get(r["point"]["hm"], "C0") for r in records]
@@ -229,11 +223,12 @@ def write_figures(out, records, grid) -> list:
 
 def summary_markdown(records, grid, settings) -> str:
     """``summary.md`` of a study: the grid, the optimum, and the best speed of every point."""
-    from .explore import best_point
+    from ..study.explore import best_point
 
+    protocol = settings.protocol
     lines = ["# Explore study", "", "Grid: " + "; ".join(f"{n} = {', '.join(str(v) for v in vals)}" for n, vals in grid),
-             f"Protocol: {settings.repeats} repeats × {settings.updates} EPHE updates × {settings.rollouts} rollouts, "
-             f"{settings.duration:g} s swims, reward over the last {settings.window:g} s.", ""]
+             f"Protocol: {protocol.repeats} repeats × {protocol.updates} EPHE updates × {protocol.rollouts} rollouts, "
+             f"{protocol.duration:g} s swims, reward over the last {protocol.window:g} s.", ""]
     try:
         b = best_point(records)
         lines += [f"Fastest point: **{b['point']['name']}**, {b['summary']['speed_cm_s']:.2f} cm/s "
@@ -244,8 +239,8 @@ def summary_markdown(records, grid, settings) -> str:
     head = "| point | best cm/s | mean ± sd cm/s | BL/s | f, Hz | waves/segment |" + (" J/m | CoT | η_mech |" if eff else "")
     lines += [head, "|" + "---|" * (head.count("|") - 1)]
 
-    def f(x, nd=3):
-        return "—" if x is None or not np.isfinite(x) else f"{x:.{nd}g}"
+    # an em dash for None and for whatever numpy calls not finite (float32 NaN too)
+    f = functools.partial(format_number, missing="—", nonfinite="any")
 
     for r in records:
         s = r["summary"]

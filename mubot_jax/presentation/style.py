@@ -3,15 +3,23 @@ colour per hydrodynamic model (HM) and a line style per stiffness, and the note 
 ``3M``-style tick codes.  The report (Figs. 4–7, learning curves), the animation and the notebooks
 all take their colours and labels from here, so that drag is the same green everywhere.
 
-    from mubot_jax.study.style import MECHANISM_COLOURS, mechanism_label
+    from mubot_jax.presentation.style import MECHANISM_COLOURS, mechanism_label
     ax.bar(x, thrust["added_mass"], color=MECHANISM_COLOURS["added_mass"], label=mechanism_label("added_mass"))
 
 Mechanism colours are categorical (tableau); HM colours are ordinal (HM-1 → HM-4 adds added mass,
 then pressure) and drawn from a different hue range (plasma), so that an HM is never mistaken for
 a mechanism.
+
+Two helpers every figure and table of the study shares: :func:`new_figure` (a constrained-layout
+figure with a 2-D array of axes, no pyplot) and :func:`format_number` (a number of a markdown
+table, to a few significant digits, or a dash where there is none).
 """
 
 from __future__ import annotations
+
+import math
+
+import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
 
@@ -52,10 +60,6 @@ def mechanism_label(name: str) -> str:
     return MECHANISM_LABELS.get(name, name.replace("_", " "))
 
 
-def mechanism_colour(name: str) -> str:
-    return MECHANISM_COLOURS[name]
-
-
 def case_code(hm: str, stiffness: str) -> str:
     """The tick code of one case: ``HM-3``, ``M`` → ``3M`` (explained by :data:`TICK_CODE_NOTE`)."""
     return f"{hm[-1]}{stiffness}"
@@ -83,3 +87,35 @@ DOMINATED_COLOUR = "#bdbdbd"
 def efficiency_label(key: str) -> str:
     """The axis label of efficiency quantity ``key`` (``cost_of_transport`` → words and units)."""
     return EFFICIENCY_LABELS.get(key, key.replace("_", " "))
+
+
+def new_figure(nrows: int, ncols: int, figsize):
+    """``(fig, axes)``: a constrained-layout :class:`matplotlib.figure.Figure` of ``figsize`` inches
+    (no pyplot: the user's pyplot state is never touched) and its ``nrows`` × ``ncols`` axes as a
+    2-D array (``squeeze=False``)."""
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=figsize, layout="constrained")
+    return fig, fig.subplots(nrows, ncols, squeeze=False)
+
+
+def format_number(x, nd: int = 3, *, missing: str = "–", nonfinite: str = "float") -> str:
+    """``x`` to ``nd`` significant digits (``f"{x:.{nd}g}"``), or ``missing`` where there is no number.
+
+    ``None`` is always missing; ``nonfinite`` says which NaN and ±inf are too:
+
+    * ``"float"`` (default) — those of a Python float (numpy's float64 is one);
+    * ``"any"`` — any value :func:`numpy.isfinite` calls not finite (float32 too);
+    * ``"show"`` — none: they are written as ``nan``, ``inf``, ``-inf``.
+    """
+    if x is None:
+        return missing
+    if nonfinite == "float":
+        absent = isinstance(x, float) and not math.isfinite(x)
+    elif nonfinite == "any":
+        absent = not np.isfinite(x)
+    elif nonfinite == "show":
+        absent = False
+    else:
+        raise ValueError(f"nonfinite must be 'float', 'any' or 'show', got {nonfinite!r}")
+    return missing if absent else f"{x:.{nd}g}"

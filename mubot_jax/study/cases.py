@@ -7,7 +7,7 @@ Fish-inspired Robots", Sec. III and Table I:
   hydrodynamic model HM-1…HM-4 ((C_a, C_p) of Table I) — and their order;
 * the fixed design and resistive coefficients (AR, C_f, C_d; the :class:`Model` defaults);
 * the numbers the paper reports that we compare against (:data:`PAPER`), including the eight
-  conclusions the claims scorecard grades (``PAPER["claims"]``, :mod:`mubot_jax.study.scorecard`);
+  conclusions the claims scorecard grades (``PAPER["claims"]``, :mod:`mubot_jax.campaign.scorecard`);
 * one parser for HM and stiffness labels and one case name, used by :func:`make_model`, the
   sweep, the CLI and the report;
 * :func:`make_model`, which builds a physics :class:`~mubot_jax.physics.model.Model` from these
@@ -25,7 +25,7 @@ from typing import Any, Mapping
 
 import numpy as np
 
-from ..defaults import DEFAULT_STIFFNESS_SCALE, HM_ORDER, NOA_ORDER, STIFFNESS_ORDER, STIFFNESS_SCALE_NAMES
+from ..defaults import DEFAULT_STIFFNESS_SCALE, HM_ORDER, NOA_ORDER, STIFFNESS_ORDER
 from ..physics.model import (
     COIL_RESISTANCE,
     DEFAULT_PRESSURE_PLANES,
@@ -38,15 +38,15 @@ from ..physics.model import (
     Model,
     validate,
 )
+from .settings import STIFFNESS_SCALE_POWERS, ModelOptions
 
 #: Table I normalised stiffness K̂b presets, N·mm/rad (converted to K̃b by Eq. 13).
 STIFFNESS_PRESETS_NMM: Mapping[str, float] = {"H": 1.00 / 16, "M": 0.75 / 16, "L": 0.50 / 16}
 #: The readings of Eq. 13 (K̂b = K̃b/AR⁴) that turn Table I's K̂b into the joint stiffness K̃b, as
 #: the power of AR in K̃b = K̂b·AR^p (docs/model.md §1.1): ``"ar4"`` Eq. 13 as written (K̃b = 1.0,
 #: 0.75, 0.5 N·mm/rad at AR = 2), ``"ar2"`` K̃b = K̂b·AR², ``"literal"`` Table I's value used as the
-#: joint stiffness (K̃b = K̂b).
-STIFFNESS_SCALES: Mapping[str, int] = {"ar4": 4, "ar2": 2, "literal": 0}
-assert tuple(STIFFNESS_SCALES) == STIFFNESS_SCALE_NAMES and DEFAULT_STIFFNESS_SCALE in STIFFNESS_SCALES
+#: joint stiffness (K̃b = K̂b).  (:class:`~mubot_jax.study.settings.ModelOptions` validates the name.)
+STIFFNESS_SCALES: Mapping[str, int] = STIFFNESS_SCALE_POWERS
 #: Table I hydrodynamic models: (C_a, C_p).
 HYDRO_PRESETS: Mapping[str, tuple[float, float]] = {
     "HM-1": (0.0, 0.0),
@@ -106,10 +106,10 @@ PAPER["claims"] = {
 
 __all__ = [
     "COIL_RESISTANCE", "DEFAULT_PRESSURE_PLANES", "DEFAULT_STIFFNESS_SCALE", "FIN_STIFFNESS_RATIO", "HM_ORDER", "HYDRO_PRESETS",
-    "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF", "PRESSURE_PLANES", "STIFFNESS_ORDER",
-    "STIFFNESS_PRESETS_NMM", "STIFFNESS_SCALES", "case_label", "case_model", "case_name", "make_model",
-    "normalized_stiffness_nmm", "parse_hm", "parse_stiffness", "parse_stiffness_scale",
-    "static_joint_amplitude_rad", "stiffness_from_normalized",
+    "ModelOptions", "NOA_ORDER", "PAPER", "PAPER_AR", "PAPER_CD", "PAPER_CF", "PRESSURE_PLANES", "STIFFNESS_ORDER",
+    "STIFFNESS_PRESETS_NMM", "STIFFNESS_SCALES", "case_label", "case_name", "make_model",
+    "k_hat_nmm", "parse_hm", "parse_stiffness", "static_joint_amplitude_rad",
+    "stiffness_from_normalized",
 ]
 
 
@@ -139,25 +139,18 @@ def parse_stiffness(text) -> str | float:
     return value
 
 
-def parse_stiffness_scale(text) -> str:
-    """One of :data:`STIFFNESS_SCALES` (any case) → its name; ``ValueError`` for anything else."""
-    key = str(text).strip().lower()
-    if key not in STIFFNESS_SCALES:
-        raise ValueError(f"stiffness_scale must be one of {', '.join(STIFFNESS_SCALES)}, got {text!r}")
-    return key
-
-
 def stiffness_from_normalized(normalized_nmm: float, aspect_ratio: float,
-                              stiffness_scale: str = DEFAULT_STIFFNESS_SCALE) -> float:
-    """K̃_b (N·m/rad) from Table I's K̂_b (N·mm/rad): K̃_b = K̂_b · AR^p, p = 4, 2 or 0 for
-    ``"ar4"`` (Eq. 13 as written), ``"ar2"``, ``"literal"`` (docs/model.md §1.1)."""
-    return normalized_nmm * aspect_ratio ** STIFFNESS_SCALES[parse_stiffness_scale(stiffness_scale)] * 1e-3
+                              options: ModelOptions = ModelOptions()) -> float:
+    """K̃_b (N·m/rad) from Table I's K̂_b (N·mm/rad): K̃_b = K̂_b · AR^p, p = 4, 2 or 0 for the
+    stiffness scale ``"ar4"`` (Eq. 13 as written), ``"ar2"``, ``"literal"`` of ``options``
+    (docs/model.md §1.1)."""
+    return normalized_nmm * aspect_ratio ** options.stiffness_power * 1e-3
 
 
-def normalized_stiffness_nmm(model: Model, stiffness_scale: str = DEFAULT_STIFFNESS_SCALE) -> float:
-    """Table I's K̂_b (N·mm/rad) of ``model`` under a reading of Eq. 13: K̃_b / AR^p (inverse of
-    :func:`stiffness_from_normalized`; ``"ar4"`` is ``model.normalized_stiffness_nmm``)."""
-    p = STIFFNESS_SCALES[parse_stiffness_scale(stiffness_scale)]
+def k_hat_nmm(model: Model, options: ModelOptions = ModelOptions()) -> float:
+    """Table I's K̂_b (N·mm/rad) of ``model`` under the reading of Eq. 13 that ``options`` names:
+    K̃_b / AR^p (the inverse of :func:`stiffness_from_normalized`)."""
+    p = options.stiffness_power
     return model.normalized_stiffness_nmm if p == 4 else model.joint_stiffness * 1e3 / model.aspect_ratio**p
 
 
@@ -190,8 +183,9 @@ def make_model(
     ar: float = PAPER_AR,
     cf: float = PAPER_CF,
     cd: float = PAPER_CD,
-    stiffness_scale: str = DEFAULT_STIFFNESS_SCALE,
-    pressure_planes: str = DEFAULT_PRESSURE_PLANES,
+    options: ModelOptions | None = None,
+    stiffness_scale: str | None = None,
+    pressure_planes: str | None = None,
     **overrides: Any,
 ) -> Model:
     """Build a :class:`Model` from the paper's control parameters.
@@ -205,18 +199,24 @@ def make_model(
       ca, cp: override the preset's C_a / C_p.
       ar: segment aspect ratio AR = l/h; the depth h stays at 13.7 mm, the length becomes AR·h.
       cf, cd: resistive coefficients (Eq. 7).
-      stiffness_scale: how Eq. 13 turns K̂_b into K̃_b, one of :data:`STIFFNESS_SCALES`:
-        ``"ar4"`` (default, Eq. 13 as written: K̃_b = K̂_b·AR⁴), ``"ar2"`` (K̂_b·AR²), ``"literal"``
-        (K̃_b = K̂_b); docs/model.md §1.1.
-      pressure_planes: where the boundary pressure of Eq. 5 acts, one of ``PRESSURE_PLANES``:
-        ``"trailing_edge"`` (default: the caudal fin's trailing edge only, Lighthill's end term),
-        ``"no_nose"`` (every AMV plane but the head's anterior one), ``"every_plane"`` (Eq. 5 on
-        both planes of every link, the model before this option); docs/model.md §3.2.1.
+      options: the :class:`~mubot_jax.study.settings.ModelOptions` — how Eq. 13 turns K̂_b into K̃_b
+        (``stiffness_scale``: ``"ar4"`` by default, Eq. 13 as written; docs/model.md §1.1) and where
+        the boundary pressure of Eq. 5 acts (``pressure_planes``: ``"trailing_edge"`` by default,
+        Lighthill's end term on the caudal fin; §3.2.1).  Default: ``ModelOptions()``.
+      stiffness_scale, pressure_planes: the same two options by name (a shorthand for
+        ``options=ModelOptions(...)``; not together with ``options``).
       overrides: any other :class:`Model` field (e.g. ``resistance=8.0``, ``fin_length=0.035``).
 
     Raises:
       ValueError: unknown preset or invalid value (naming the field).
     """
+    named = {k: v for k, v in (("stiffness_scale", stiffness_scale), ("pressure_planes", pressure_planes))
+             if v is not None}
+    if options is not None and named:
+        raise ValueError(f"give the model options either as options= or by name ({', '.join(named)}), not both")
+    if options is not None and not isinstance(options, ModelOptions):
+        raise ValueError(f"options must be a ModelOptions, got {type(options).__name__}")
+    options = options if options is not None else ModelOptions(**named)
     stiffness = parse_stiffness(stiffness)
     k_hat = STIFFNESS_PRESETS_NMM[stiffness] if isinstance(stiffness, str) else stiffness
     if hm is not None:
@@ -245,22 +245,11 @@ def make_model(
         cp=float(cp),
         cf=float(cf),
         cd=float(cd),
-        joint_stiffness=stiffness_from_normalized(k_hat, ar, stiffness_scale),
-        pressure_planes=pressure_planes,
+        joint_stiffness=stiffness_from_normalized(k_hat, ar, options),
+        pressure_planes=options.pressure_planes,
     )
     unknown = set(overrides) - {f.name for f in dataclasses.fields(Model)}
     if unknown:
         raise ValueError(f"unknown model field(s): {', '.join(sorted(unknown))}")
     fields.update(overrides)
     return validate(Model(**fields))
-
-
-def case_model(noa: int, stiffness: str, hm: str, *, ar: float = PAPER_AR, cf: float = PAPER_CF,
-               cd: float = PAPER_CD, resistance: float = COIL_RESISTANCE,
-               stiffness_scale: str = DEFAULT_STIFFNESS_SCALE,
-               pressure_planes: str = DEFAULT_PRESSURE_PLANES,
-               fin_stiffness_ratio: float = FIN_STIFFNESS_RATIO) -> Model:
-    """The model of one Table I case (the sweep's and the calibration's)."""
-    return make_model(noa=noa, stiffness=stiffness, hm=hm, ar=ar, cf=cf, cd=cd, resistance=resistance,
-                      stiffness_scale=stiffness_scale, pressure_planes=pressure_planes,
-                      fin_stiffness_ratio=fin_stiffness_ratio)

@@ -3,7 +3,7 @@
 Each experiment changes one thing and holds everything else — the model, the fitted voltage cap,
 the EPHE protocol and its random numbers (a case's PRNG stream depends only on the seed, NoA,
 the case and the repeat, so a changed sweep meets the same draws as the default one) — and
-reads the claim it is about with the scorecard's own rule (:mod:`mubot_jax.study.scorecard`):
+reads the claim it is about with the scorecard's own rule (:mod:`mubot_jax.campaign.scorecard`):
 
 - **Sweep experiments** (:data:`SWEEP_EXPERIMENTS`): the 36-case sweep at the default model's fitted
   cap with one model field changed (the fin spring of Eq. 12 for C8/C6, the drag coefficient of
@@ -36,13 +36,14 @@ from ..physics.diagnostics import diagnose
 from ..physics.gait import gait_from_dict
 from ..physics.rollout import SimOptions, simulate
 from .calibration import fit_cap_bracketing
-from .protocol import PAPER, case_label, case_name
+from ..study.cases import PAPER, case_label, case_name
 from .report import load_cases, write_report
-from .sweep import SweepSettings, run_sweep, settings_case_model
-from .variants import EXPERIMENT_KEYS, SWEEP_EXPERIMENTS  # noqa: F401 (re-exported: the experiments run here)
+from ..presentation.style import format_number
+from ..study.sweep import SweepSettings, run_sweep, settings_case_model
+from .variants import EXPERIMENT_KEYS, SWEEP_EXPERIMENTS
 
 #: key (its folder) -> (label, SweepSettings changes, the claims it is about)
-# SWEEP_EXPERIMENTS, EXPERIMENT_KEYS: mubot_jax.study.variants (data, importable without JAX)
+# SWEEP_EXPERIMENTS, EXPERIMENT_KEYS: mubot_jax.campaign.variants (data, importable without JAX)
 #: the windows of the added-mass experiment, s, each starting after the transient of the paper's swim
 AM_WINDOWS_S = (2.0, 4.0, 8.0, 16.0)
 AM_TRANSIENT_S = 4.0  # the paper's reward window starts 4 s into the swim
@@ -91,7 +92,7 @@ def added_mass_window(base: SweepSettings, sweep_folder, *, hm: str = "HM-2", wi
         rep = c["repeats"][c["summary"]["best_repeat"]]
         gait = gait_from_dict(rep["best_gait"])
         model = settings_case_model(base, noa, stiffness, hm)
-        opts = SimOptions(dt=base.dt, duration=transient + long, window=long, save_every=1)
+        opts = SimOptions(dt=base.protocol.dt, duration=transient + long, window=long, save_every=1)
         traj = simulate(model, gait, options=opts)
         diag = diagnose(model, gait, traj)
         t = np.asarray(traj.t)
@@ -130,16 +131,12 @@ def run_experiments(default_settings: SweepSettings, default_folder, out, *, pro
                         **run_sweep_experiment(default_settings, changes, out / key, progress=progress)}
     if only is None or "slowest_cap" in only:
         res["slowest_cap"] = slowest_case_cap(default_settings, out / "slowest_cap",
-                                              fitted_cap=default_settings.amplitude_max, progress=progress)
+                                              fitted_cap=default_settings.protocol.amplitude_max, progress=progress)
     if only is None or "added_mass_window" in only:
         res["added_mass_window"] = added_mass_window(default_settings, default_folder)
     return res
 
 
-
-
-def _f(x, nd=3):
-    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
 def markdown(res: dict, default_card: dict | None) -> list:
@@ -162,11 +159,11 @@ def markdown(res: dict, default_card: dict | None) -> list:
         lines.append("")
     sc = res.get("slowest_cap")
     if sc:
-        trials = ", ".join(f"{t['amplitude_max_V']:g} V → {_f(t['speed_cm_s'])}" for t in sc["trials"])
-        lines += [f"### The cap the paper's slowest case needs", "",
+        trials = ", ".join(f"{t['amplitude_max_V']:g} V → {format_number(t['speed_cm_s'])}" for t in sc["trials"])
+        lines += ["### The cap the paper's slowest case needs", "",
                   f"{case_label(sc['case'])} (C_p = 0: no boundary pressure, so the pressure placement cannot move "
-                  f"it) at the paper's {sc['paper_cm_s']:g} cm/s needs e_max = **{_f(sc['amplitude_max_V'])} V** "
-                  f"(trials: {trials}); the fastest case fixes it at {_f(sc['fitted_cap_V'])} V.", ""]
+                  f"it) at the paper's {sc['paper_cm_s']:g} cm/s needs e_max = **{format_number(sc['amplitude_max_V'])} V** "
+                  f"(trials: {trials}); the fastest case fixes it at {format_number(sc['fitted_cap_V'])} V.", ""]
     aw = res.get("added_mass_window")
     if aw and aw["cases"]:
         ws = aw["windows_s"]

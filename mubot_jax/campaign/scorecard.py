@@ -2,9 +2,9 @@
 
 "Effects of Design and Hydrodynamic Parameters on Optimized Swimming for Simulated, Fish-inspired
 Robots", Sec. III–IV and the abstract, state eight findings of the 36-case sweep (the statements
-are in ``PAPER["claims"]`` of :mod:`mubot_jax.study.protocol`).  :func:`scorecard` measures each of
+are in ``PAPER["claims"]`` of :mod:`mubot_jax.study.cases`).  :func:`scorecard` measures each of
 them from a sweep's case records (the dicts of ``cases/*.json``, as
-:func:`mubot_jax.study.report.load_cases` returns them) and grades it by the rules of
+:func:`mubot_jax.campaign.report.load_cases` returns them) and grades it by the rules of
 docs/scorecard.md, which were fixed from the paper's wording before any real sweep was scored.
 
 Only what the records hold is used — each case's ``summary`` and the ``analysis`` of its best
@@ -20,10 +20,12 @@ it is.
 
 from __future__ import annotations
 
+import functools
 import math
 import statistics
 
-from .protocol import HM_ORDER, HYDRO_PRESETS, NOA_ORDER, PAPER, STIFFNESS_ORDER
+from ..study.cases import HM_ORDER, HYDRO_PRESETS, PAPER
+from ..presentation.style import format_number
 
 FORMAT_VERSION = 1
 CLAIMS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
@@ -108,8 +110,9 @@ def _wrap(x):
     return x - math.ceil(x - 0.5)
 
 
-def _g(x, nd=3):
-    return "–" if x is None else f"{x:.{nd}g}"
+#: the numbers of a claim's text: a dash for None; NaN and ±inf written out (a ratio of a tiny
+#: spring torque shows as ``inf``, not as a missing number)
+_g = functools.partial(format_number, nonfinite="show")
 
 
 def _frac(k, n):

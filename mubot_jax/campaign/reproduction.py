@@ -4,11 +4,11 @@ reading of the paper's ambiguities, every variant with the one calibrated number
 For each variant (one model decision changed at a time, :data:`VARIANTS`):
 
 1. **Fit** the voltage cap e_max on the paper's fastest case only (NoA 6 / HM-4 / H, 13.3 cm/s) by
-   the paper's EPHE protocol — a bracketing search (:func:`~mubot_jax.study.calibration.fit_cap_bracketing`): start at the
+   the paper's EPHE protocol — a bracketing search (:func:`~mubot_jax.campaign.calibration.fit_cap_bracketing`): start at the
    package's cap, step by a constant factor until two caps bracket the target, interpolate
    linearly.  Each trial is an ordinary resumable single-case sweep folder.
 2. **Sweep** the 36 cases at the fitted cap (a resumable sweep folder), **report** it (figures,
-   summary.md, scorecard.json) and **score** it (:mod:`mubot_jax.study.scorecard`).
+   summary.md, scorecard.json) and **score** it (:mod:`mubot_jax.campaign.scorecard`).
 3. **Predict** the paper's slowest case (NoA 2 / HM-2 / H, 4.32 cm/s) out of sample: it is never
    fitted.
 
@@ -20,7 +20,6 @@ verdicts per claim and variant, the fitted caps, the out-of-sample check) into i
 from __future__ import annotations
 
 import dataclasses
-import json
 import math
 import sys
 from pathlib import Path
@@ -28,17 +27,18 @@ from pathlib import Path
 from .calibration import case_speed_cm_s, fit_cap_bracketing
 from .experiments import run_experiments
 from .experiments import markdown as experiments_markdown
-from .io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
-from .protocol import PAPER, case_label, case_name
+from ..io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
+from ..study.cases import PAPER, case_label, case_name
 from .report import load_cases, write_report
 from .scorecard import CLAIMS
-from .sweep import SweepSettings, run_sweep
+from ..presentation.style import format_number
+from ..study.sweep import SweepSettings, run_sweep
 from .variants import EXPERIMENT_KEYS, VARIANTS
 
 #: One change at a time from the package's defaults: key (its folder) -> (label, SweepSettings fields).
-# VARIANTS: mubot_jax.study.variants (the study's design as data, importable without JAX)
-#: the first cap of every variant's bracketing search, V (the cap fitted for the model before the
-#: options existed; fixed here so that the trials do not move when the package's default cap does)
+# VARIANTS: mubot_jax.campaign.variants (the study's design as data, importable without JAX)
+#: the first cap of every variant's bracketing search, V (the cap fitted for the every-plane pressure
+#: model; fixed here so that the trials do not move when the package's default cap does)
 FIT_START_V = 2.68
 
 
@@ -52,7 +52,8 @@ def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
     out = Path(out)
     fit = fit_cap_bracketing(base, out / "fit", start=FIT_START_V, progress=progress)
     cap = fit["amplitude_max_V"]
-    row = {"settings": {"pressure_planes": base.pressure_planes, "stiffness_scale": base.stiffness_scale},
+    row = {"settings": {"pressure_planes": base.model_options.pressure_planes,
+                        "stiffness_scale": base.model_options.stiffness_scale},
            "fit": fit, "folder": str(out / "sweep")}
     if cap is None:
         row["scorecard"] = None
@@ -74,10 +75,6 @@ def run_variant(base: SweepSettings, out, *, progress: bool = True) -> dict:
         row["slowest"] = min(finite, key=finite.get)
         row["fastest_cm_s"], row["slowest_cm_s"] = finite[row["fastest"]], finite[row["slowest"]]
     return row
-
-
-def _f(x, nd=3):
-    return "–" if x is None or (isinstance(x, float) and not math.isfinite(x)) else f"{x:.{nd}g}"
 
 
 def markdown(rows: dict, command: str) -> str:
@@ -111,13 +108,13 @@ def markdown(rows: dict, command: str) -> str:
               "paper's slowest case, cm/s (error) |", "| --- | --- | --- | --- | --- |"]
     for n in names:
         r = rows[n]
-        trials = ", ".join(f"{t['amplitude_max_V']:g} → {_f(t['speed_cm_s'])}" for t in r["fit"]["trials"])
+        trials = ", ".join(f"{t['amplitude_max_V']:g} → {format_number(t['speed_cm_s'])}" for t in r["fit"]["trials"])
         sp = r.get("slowest_prediction") or {}
         err = sp.get("error")
-        lines.append(f"| {r.get('label', n)} | {_f(r['fit']['amplitude_max_V'])} ({trials}) | "
-                     f"{case_label(r['fastest']) + ' ' + _f(r['fastest_cm_s']) if r.get('fastest') else '–'} | "
-                     f"{case_label(r['slowest']) + ' ' + _f(r['slowest_cm_s']) if r.get('slowest') else '–'} | "
-                     f"{_f(sp.get('speed_cm_s'))} ({'–' if err is None else f'{100 * err:+.1f}%'}) |")
+        lines.append(f"| {r.get('label', n)} | {format_number(r['fit']['amplitude_max_V'])} ({trials}) | "
+                     f"{case_label(r['fastest']) + ' ' + format_number(r['fastest_cm_s']) if r.get('fastest') else '–'} | "
+                     f"{case_label(r['slowest']) + ' ' + format_number(r['slowest_cm_s']) if r.get('slowest') else '–'} | "
+                     f"{format_number(sp.get('speed_cm_s'))} ({'–' if err is None else f'{100 * err:+.1f}%'}) |")
     lines.append("")
     for n in names:  # a variant whose cap could not be fitted says why
         if rows[n]["fit"].get("amplitude_max_V") is None:
@@ -130,7 +127,7 @@ def markdown(rows: dict, command: str) -> str:
 def run_reproduction(base: SweepSettings = SweepSettings(), out="results/reproduction", *, only=None,
                      progress: bool = True, command: str = "mubot-jax reproduce") -> dict:
     """Every variant of :data:`VARIANTS` and every controlled experiment of
-    :mod:`mubot_jax.study.experiments` (or those named in ``only``), then ``reproduction.json`` and
+    :mod:`mubot_jax.campaign.experiments` (or those named in ``only``), then ``reproduction.json`` and
     ``reproduction.md`` in ``out``.  The experiments hold the default model's fitted cap, so naming
     one runs (or resumes) the default variant too.  A subset run keeps the rows of earlier runs
     into ``out`` for the rest.  Returns the rows by variant name, and the experiments under

@@ -2,7 +2,7 @@
 paper) and the controlled experiments (one model field changed from the default model).
 
 Plain data, importable without JAX, so ``mubot-jax reproduce --help`` can list them before JAX
-loads; :mod:`mubot_jax.study.reproduction` and :mod:`mubot_jax.study.experiments` run them.
+loads; :mod:`mubot_jax.campaign.reproduction` and :mod:`mubot_jax.campaign.experiments` run them.
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from ..defaults import PAPER_CD
 #: variant name → (label, the SweepSettings fields it changes from the default model)
 VARIANTS = {
     "default": ("default model", {}),
-    "every_plane": ("pressure on every AMV plane (the model before)", {"pressure_planes": "every_plane"}),
+    "every_plane": ("pressure on every AMV plane (Eq. 5 as written)", {"pressure_planes": "every_plane"}),
     "no_nose": ("pressure on every plane but the nose", {"pressure_planes": "no_nose"}),
     "ar2": ("stiffness K̃b = K̂b·AR² (Eq. 13 read with AR²)", {"stiffness_scale": "ar2"}),
     "literal": ("stiffness K̃b = K̂b (Table I's value as the joint stiffness)", {"stiffness_scale": "literal"}),

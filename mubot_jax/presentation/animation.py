@@ -1,7 +1,7 @@
 """Top-view animation of a swim (GIF through Pillow, MP4 through ffmpeg).
 
     import mubot_jax as mj
-    from mubot_jax.study.animation import animate
+    from mubot_jax.presentation.animation import animate
     traj = mj.simulate(model, gait, options=opts)
     animate(model, gait, traj, "swim.gif")
 
@@ -30,6 +30,8 @@ import os
 import shutil
 
 import numpy as np
+
+from ..io import atomic_write_with
 
 BODY_COLOUR = "#1f3b73"
 FIN_COLOUR = "#f28e2b"
@@ -139,7 +141,7 @@ def swim_title(noa, hm=None, stiffness=None, frequency=None, source=None) -> str
 def model_labels(model) -> tuple:
     """``(hm, stiffness)`` labels of ``model`` when it is one of Table I's presets (HM by C_a, C_p;
     stiffness by K̂b under Eq. 13 as written), else ``""`` for the one that is not."""
-    from .protocol import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM
+    from ..study.cases import HYDRO_PRESETS, STIFFNESS_PRESETS_NMM
 
     ca, cp = float(model.ca), float(model.cp)
     hm = next((k for k, (a, p) in HYDRO_PRESETS.items() if abs(a - ca) < 1e-9 and abs(p - cp) < 1e-9), "")
@@ -282,20 +284,16 @@ def render(t, points, com, path, *, fps: float | None = None, frequency: float |
     bar = tqdm(total=len(frames), desc=f"rendering {os.path.basename(path)}", unit="frame", disable=not progress)
     # an .mp4's ffmpeg (PATH or imageio-ffmpeg) is named for this save only: no global rc change
     rc = {"animation.ffmpeg_path": ffmpeg_path()} if isinstance(writer, manim.FFMpegWriter) else {}
-    # written under a temp name beside the target and renamed when complete, like every results
-    # file: an interrupted or failed render never leaves a truncated movie under the real name
-    folder, name = os.path.split(os.path.abspath(path))
-    tmp = os.path.join(folder, f".{name}.{os.getpid()}.partial{os.path.splitext(name)[1]}")
-    try:
+
+    def save(tmp):
         with matplotlib.rc_context(rc):
             anim.save(tmp, writer=writer, dpi=dpi, progress_callback=lambda i, total: bar.update(1))
-        os.replace(tmp, path)
-    except BaseException as exc:
-        if os.path.exists(tmp):
-            os.unlink(tmp)
-        if isinstance(exc, OSError) and not exc.filename:
-            raise OSError(exc.errno, exc.strerror or str(exc), path) from exc
-        raise
+
+    # written under a temp name beside the target and renamed when complete, like every results
+    # file (io's temp naming: an interrupted render's leftover is cleared by clear_stale_temp_files):
+    # an interrupted or failed render never leaves a truncated movie under the real name
+    try:
+        atomic_write_with(path, save)
     finally:
         bar.close()
     return path

@@ -1,0 +1,198 @@
+"""The report of a sweep's results folder — no simulation: the figures of
+:mod:`mubot_jax.presentation.sweep_figures`, the claims scorecard's figure, ``summary.md`` and
+``scorecard.json``.
+
+Figures are drawn on :class:`matplotlib.figure.Figure` objects with their own Agg canvas
+(:func:`mubot_jax.io.save_figure`): the user's pyplot state and backend are never touched."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import numpy as np
+
+from ..physics.diagnostics import MECHANISMS
+from ..io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figure
+from ..study.cases import HM_ORDER, PAPER, STIFFNESS_ORDER
+from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
+from ..presentation.style import format_number, new_figure
+from ..presentation.sweep_figures import FIGURES, best_efficiency, value_or_nan
+from ..study.sweep import read_case
+
+#: The heading of summary.md's claims scorecard (everything above it predates the scorecard).
+SCORECARD_HEADING = "## Claims scorecard"
+#: The heading of the efficiency section, after the scorecard (so the sections above the
+#: scorecard read as they did before either existed).
+EFFICIENCY_HEADING = "## Efficiency of the best gaits"
+
+
+def load_cases(out) -> list:
+    """Every case record of the results folder ``out`` (each checked), in Table I's order."""
+    out = Path(out)
+    files = sorted((out / "cases").glob("*.json"))
+    if not files:
+        raise FileNotFoundError(f"no case results in {out / 'cases'} (run `mubot-jax sweep --out {out}` first)")
+    cases = [read_case(f) for f in files]  # each checked: a damaged record is named, not a KeyError
+    def order(c):  # Table I's order: NoA, then stiffness, then HM
+        return c["case"]["noa"], STIFFNESS_ORDER.index(c["case"]["stiffness"]), HM_ORDER.index(c["case"]["hm"])
+
+    return sorted(cases, key=order)
+
+
+def efficiency_markdown(cases) -> list[str]:
+    """The efficiency section of summary.md: one row per case, from :func:`best_efficiency`."""
+    eff = [best_efficiency(c) for c in cases]
+    lines = [EFFICIENCY_HEADING, ""]
+    if not any(np.isfinite(v) for e in eff for v in e.values()):
+        return lines + ["Not recorded: these case records predate the efficiency metrics (docs/model.md §8).", ""]
+    lines += ["Window means of the best repeat's gait (docs/model.md §8): electrical power P̄_el = Joule loss P̄_J + "
+              "mechanical power P̄_act (Eq. E3), energy per metre P̄_el/U, cost of transport P̄_el/(m g U), "
+              "efficiency η = thrust power / P̄_el and its hydrodynamic factor η_prop = thrust power / P̄_act "
+              "(Eq. E6–E7). Figure: `figures/fig_efficiency.png`.", "",
+              "| NoA | K̂b | HM | P̄_el W | P̄_J W | P̄_act mW | J/m | cost of transport | thrust power µW | η | η_prop |",
+              "| " + " | ".join(["---"] * 11) + " |"]
+    for c, e in zip(cases, eff):
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | "
+                     f"{format_number(e['electrical_power_W'])} | {format_number(e['joule_power_W'])} | {format_number(e['actuator_power_W'] * 1e3)} | "
+                     f"{format_number(e['energy_per_metre_J_m'])} | {format_number(e['cost_of_transport'])} | "
+                     f"{format_number(e['thrust_power_W'] * 1e6)} | {format_number(e['mechanical_efficiency'])} | "
+                     f"{format_number(e['propulsive_efficiency'])} |")
+    return lines + [""]
+
+
+def write_figures(out, cases, card=None) -> list:
+    """Draw Figs. 4–7, the learning curves and the claims scorecard of ``cases`` into
+    ``out/figures``; returns the names.  ``card``: the :func:`~mubot_jax.campaign.scorecard.scorecard`
+    of ``cases`` when the caller has it."""
+    out = Path(out)
+    figdir = ensure_folder(out / "figures")
+    written = []
+    for name, draw in FIGURES.items():
+        save_figure(draw(cases), figdir / name)
+        written.append(name)
+    fig = scorecard_figure(scorecard(cases) if card is None else card)
+    save_figure(fig, figdir / "scorecard.png")
+    written.append("scorecard.png")
+    return written
+
+
+#: Row colours of the scorecard figure, by verdict.
+VERDICT_COLOURS = {"reproduced": "#9fd89f", "partly": "#f6d98b", "not": "#f2a0a0", "n/a": "#d9d9d9"}
+
+
+def scorecard_figure(card):
+    """The claims scorecard (docs/scorecard.md) as a figure: one row per claim, coloured by its
+    verdict, with the paper's statement above the measured one."""
+    import textwrap
+
+    from matplotlib.patches import Rectangle
+
+    claims = list(card["claims"].items())
+    fig, axs = new_figure(1, 1, (13, 0.85 * len(claims) + 0.8))
+    ax = axs[0, 0]
+    ax.set_xlim(0, 1)
+    ax.set_ylim(0, len(claims))
+    ax.axis("off")
+    for i, (cid, c) in enumerate(claims):
+        y = len(claims) - 1 - i  # C1 on top
+        ax.add_patch(Rectangle((0, y + 0.04), 1, 0.92, color=VERDICT_COLOURS.get(c["verdict"], "#ffffff"), lw=0))
+        ax.text(0.005, y + 0.5, cid, fontsize=11, weight="bold", va="center")
+        ax.text(0.045, y + 0.72, textwrap.shorten(f"paper ({c['section']}): {c['paper']}", 150), fontsize=8,
+                va="center")
+        ax.text(0.045, y + 0.32, textwrap.fill("this sweep: " + sweep_text(c), 190), fontsize=7.5, va="center")
+        ax.text(0.995, y + 0.5, verdict_text(c), fontsize=9, weight="bold", va="center", ha="right")
+    fig.suptitle(f"Claims scorecard: {card['line']} (rules: docs/scorecard.md)")
+    return fig
+
+
+
+def summary_markdown(out, cases, card=None) -> str:
+    """``summary.md`` of a results folder: settings, headline numbers beside the paper's, the
+    balancing mechanisms, all cases, the claims scorecard (``card``, computed from ``cases`` when
+    not given) and last the efficiency of the best gaits.  Scorecard and efficiency come after the
+    rest so that the sections above them read as they did before they existed."""
+    out = Path(out)
+    try:
+        settings = json.loads((out / "settings.json").read_text())["settings"]
+    except (OSError, KeyError, json.JSONDecodeError):
+        settings = {}
+    S = [c["summary"] for c in cases]
+    speeds = np.array([value_or_nan(s["speed_cm_s"]) for s in S])
+    lines = ["# Sweep summary", ""]
+    if settings:
+        lines += [f"Settings: NoA {settings.get('noa')}, stiffness {settings.get('stiffness')}, "
+                  f"HM {settings.get('hm')}, {settings.get('repeats')} repeats × {settings.get('updates')} updates × "
+                  f"{settings.get('rollouts')} rollouts (best {settings.get('elite')}), {settings.get('duration')} s swims, "
+                  f"reward on the last {settings.get('window')} s; R = {settings.get('resistance')} Ω, "
+                  f"e ≤ {settings.get('amplitude_max')} V, "
+                  f"f ∈ [{settings.get('frequency_min')}, {settings.get('frequency_max')}] Hz; seed {settings.get('seed')}.", ""]
+    lines += ["Speeds are those of the final EPHE mean gait of the best repeat per case.", "",
+              "## Headline numbers", "", "| quantity | this sweep | paper |", "| --- | --- | --- |"]
+    if np.any(np.isfinite(speeds)):
+        fi, si = int(np.nanargmax(speeds)), int(np.nanargmin(speeds))
+        for tag, i in (("fastest", fi), ("slowest", si)):
+            c, p = cases[i], PAPER[tag]
+            lines.append(f"| {tag} case | NoA {c['case']['noa']} {c['case']['hm']} {c['case']['stiffness']}: "
+                         f"{format_number(S[i]['speed_cm_s'])} cm/s, {format_number(S[i]['speed_BL_s'])} BL/s | "
+                         f"NoA {p['noa']} {p['hm']} {p['stiffness']}: {p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
+        for tag in ("fastest", "slowest"):
+            p = PAPER[tag]
+            match = [i for i, c in enumerate(cases) if (c["case"]["noa"], c["case"]["hm"], c["case"]["stiffness"]) ==
+                     (p["noa"], p["hm"], p["stiffness"])]
+            if match:
+                i = match[0]
+                lines.append(f"| paper's {tag} case (NoA {p['noa']} {p['hm']} {p['stiffness']}) | "
+                             f"{format_number(S[i]['speed_cm_s'])} cm/s, {format_number(S[i]['speed_BL_s'])} BL/s | "
+                             f"{p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
+    wl = np.array([value_or_nan(s["wavelength_m"]) for s in S]) * 100
+    wps = np.array([value_or_nan(s["waves_per_segment"]) for s in S])
+    lines.append(f"| wavelength, mean ± sd over cases | {format_number(np.nanmean(wl))} ± {format_number(np.nanstd(wl), 2)} cm | ≈ 12 cm |")
+    lines.append(f"| waves per segment | {format_number(np.nanmean(wps))} ± {format_number(np.nanstd(wps), 2)} | ≈ 0.25 |")
+    lines += ["", "## Which mechanism balances friction (largest positive mean thrust besides friction)", "",
+              "| HM | this sweep (cases where it is the largest) | paper |", "| --- | --- | --- |"]
+    for hm in HM_ORDER:
+        sel = [s for c, s in zip(cases, S) if c["case"]["hm"] == hm]
+        if not sel:
+            continue
+        counts = {}
+        for s in sel:
+            counts[s["balancing_mechanism"]] = counts.get(s["balancing_mechanism"], 0) + 1
+        txt = ", ".join(f"{k} ({v}/{len(sel)})" for k, v in sorted(counts.items(), key=lambda kv: -kv[1]))
+        lines.append(f"| {hm} | {txt} | {PAPER['balancing'][hm]} |")
+    lines += ["", "## All cases", "",
+              "| NoA | K̂b | HM | cm/s (best) | cm/s mean ± sd | BL/s | f Hz | λ cm | waves/seg | Ā/l | U/(lf) | "
+              + " | ".join(f"thrust {m} mN" for m in MECHANISMS) + " |",
+              "| " + " | ".join(["---"] * (11 + len(MECHANISMS))) + " |"]
+    for c, s in zip(cases, S):
+        th = s["thrust_total_N"] or {}
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | {format_number(s['speed_cm_s'])} | "
+                     f"{format_number(s['speed_cm_s_mean'])} ± {format_number(s['speed_cm_s_std'], 2)} | {format_number(s['speed_BL_s'])} | "
+                     f"{format_number(s['frequency_Hz'])} | {format_number(value_or_nan(s['wavelength_m']) * 100)} | {format_number(s['waves_per_segment'])} | "
+                     f"{format_number(s['A_bar_over_l'])} | {format_number(s['U_over_lf'])} | "
+                     + " | ".join(format_number(value_or_nan(th.get(m)) * 1e3) for m in MECHANISMS) + " |")
+    lines += ["", "Figures: `figures/fig4_speed.png`, `fig5_wavelength.png`, `fig6_thrust_torque.png`, "
+              "`fig7_drag_distribution.png`, `learning_curves.png`.", ""]
+    card = scorecard(cases) if card is None else card
+    lines += [SCORECARD_HEADING, "",
+              "The paper's conclusions C1–C8, measured on this sweep and graded by the rules of "
+              "docs/scorecard.md (also in `scorecard.json` and `figures/scorecard.png`).", ""]
+    lines += markdown_table(card) + [""]
+    lines += efficiency_markdown(cases)
+    return "\n".join(lines)
+
+
+def write_report(out) -> dict:
+    """Redraw figures, ``summary.md`` and ``scorecard.json`` of results folder ``out`` from its case
+    JSONs; returns the number of cases, the figure names, the paths written and the scorecard."""
+    out = Path(out)
+    if not out.is_dir():
+        raise FileNotFoundError(f"results folder {out} does not exist")
+    cases = load_cases(out)
+    card = scorecard(cases)
+    figs = write_figures(out, cases, card)
+    md = summary_markdown(out, cases, card)
+    atomic_write_bytes(out / "summary.md", md.encode())
+    atomic_write_json(out / "scorecard.json", card)
+    return {"cases": len(cases), "figures": figs, "summary": str(out / "summary.md"),
+            "scorecard_json": str(out / "scorecard.json"), "scorecard": card}
