@@ -291,10 +291,15 @@ def test_every_setting_round_trips_through_settings_json(tmp_path):
                    duration=1.2, window=0.4, dt=2.0e-3, seed=7, ar=2.5, cf=0.05, cd=1.5, resistance=8.0,
                    amplitude_max=3.1, frequency_min=0.6, frequency_max=2.2, sigma_floor=0.02,
                    negative_rewards="clip", pressure_planes="no_nose", stiffness_scale="ar2", fin_stiffness_ratio=2.0)
-    fields = {f.name for f in dataclasses.fields(SweepSettings)}
+    from mubot_jax.study.settings import MODEL_OPTION_FIELDS, PROTOCOL_FIELDS
+
+    own = {f.name for f in dataclasses.fields(SweepSettings)} - {"protocol", "model_options"}
+    fields = own | set(PROTOCOL_FIELDS) | set(MODEL_OPTION_FIELDS)  # the flat settings.json layout
     assert set(changed) == fields, "a new setting needs a value here"
     s = SweepSettings(**changed)
-    assert all(getattr(s, k) != getattr(SweepSettings(), k) for k in fields)
+    flat, default = s.to_dict(), SweepSettings().to_dict()
+    assert all(flat[k] != default[k] for k in fields)
+    assert (s.protocol.seed, s.model_options.stiffness_scale, s.resistance) == (7, "ar2", 8.0)
     check_settings(tmp_path, s)
     stored = json.loads((tmp_path / "settings.json").read_text())["settings"]
     back = SweepSettings(**{k: tuple(v) if isinstance(v, list) else v for k, v in stored.items() if k in fields})

@@ -100,6 +100,7 @@ from typing import Any
 import jax.numpy as jnp
 import numpy as np
 
+from ..checks import check_count
 from ..physics.adjoint import BatchedAdjoint, ReverseMode
 from ..physics.gait import Gait, gait_to_dict
 from ..physics.gradients import batch_reward_and_grad
@@ -271,12 +272,6 @@ def _per_search(name: str, value, default: float, batch: int) -> np.ndarray:
     return v
 
 
-def _check_count(name: str, value, minimum: int) -> int:
-    if not (isinstance(value, (int, np.integer)) and not isinstance(value, bool) and value >= minimum):
-        raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
-    return int(value)
-
-
 def _check_positive(name: str, value, upper: float = math.inf) -> float:
     if not (isinstance(value, (int, float, np.floating)) and not isinstance(value, bool)
             and math.isfinite(value) and 0 < value < upper):
@@ -347,8 +342,8 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
         raise ValueError(f"gaits must have amplitude of shape (B, NoA={noa}) (the model's NoA), "
                          f"got {np.shape(gaits.amplitude)}")
     batch = check_batch(model, gaits)
-    max_steps = _check_count("max_steps", max_steps, 0)
-    max_backtracks = _check_count("max_backtracks", max_backtracks, 1)
+    max_steps = check_count("max_steps", max_steps, 0)
+    max_backtracks = check_count("max_backtracks", max_backtracks, 1)
     tol = _check_positive("tol", tol)
     initial_step = _check_positive("initial_step", initial_step)
     max_step = _check_positive("max_step", max_step)
