@@ -1,15 +1,35 @@
-"""Strict test configuration: float64 reference physics, NaN checks off (we test NaN handling)."""
+"""Strict test configuration: float64 reference physics, NaN checks off (we test NaN handling), and
+one persistent compilation cache for the whole test run.
+
+The suite runs on two pytest-xdist workers by default (``[tool.pytest.ini_options]``): most of its
+time is XLA compiling, which is single-threaded, so two processes keep both cores busy.  This file
+is imported by the controller before the workers start, so the cache folder chosen here (a fresh
+one per run: every run starts cold) is inherited by the workers, by the CLI subprocesses the tests
+start and by the notebook kernels; an executable one of them compiled is loaded by the others.
+"""
 
 import os
+import shutil
 import tempfile
 
 os.environ.setdefault("MPLBACKEND", "Agg")
-# The CLI's persistent compilation cache goes to a folder of this test session (inherited by the
-# CLI subprocesses the tests start), never into the user's own cache.
-os.environ.setdefault("MUBOT_JAX_CACHE_DIR", tempfile.mkdtemp(prefix="mubot-jax-test-cache-"))
+_OWN_CACHE = "MUBOT_JAX_CACHE_DIR" not in os.environ
+if _OWN_CACHE:  # never the user's own cache folder (and a worker inherits the controller's)
+    os.environ["MUBOT_JAX_CACHE_DIR"] = tempfile.mkdtemp(prefix="mubot-jax-test-cache-")
+CACHE_DIR = os.environ["MUBOT_JAX_CACHE_DIR"]
 
-import jax
+import jax  # noqa: E402  (after the environment it reads)
 
 # Reference tests run in float64; the library itself never flips this (tests/test_model.py
 # checks the float32 fast path in a subprocess without x64).
 jax.config.update("jax_enable_x64", True)
+if CACHE_DIR.strip().lower() not in ("off", "none", "0", ""):
+    jax.config.update("jax_compilation_cache_dir", CACHE_DIR)
+    # the kernels worth sharing take seconds; below that, writing the entry costs more than it saves
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
+
+
+def pytest_sessionfinish(session):
+    """The controller (not a worker: they share the folder) removes the cache folder it made."""
+    if _OWN_CACHE and not hasattr(session.config, "workerinput"):
+        shutil.rmtree(CACHE_DIR, ignore_errors=True)
