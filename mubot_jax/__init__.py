@@ -36,9 +36,11 @@ import importlib
 _EXPORTS = {
     "Diagnostics": ".physics.diagnostics", "diagnose": ".physics.diagnostics", "link_geometry": ".physics.diagnostics",
     "Gait": ".physics.gait", "gait_from_dict": ".physics.gait", "gait_to_dict": ".physics.gait",
-    "gait_to_vector": ".physics.gait", "make_gait": ".physics.gait", "travelling_wave_gait": ".physics.gait",
+    "gait_to_vector": ".physics.gait", "make_gait": ".physics.gait", "stack_gaits": ".physics.gait",
+    "travelling_wave_gait": ".physics.gait",
     "vector_to_gait": ".physics.gait", "voltages": ".physics.gait",
-    "Model": ".physics.model", "stack_models": ".physics.model",
+    "Model": ".physics.model", "model_from_dict": ".physics.model", "model_to_dict": ".physics.model",
+    "stack_models": ".physics.model",
     "optimize_codesign": ".optimise.codesign",
     "Objective": ".physics.rollout", "SimOptions": ".physics.rollout", "State": ".physics.rollout", "Trajectory": ".physics.rollout",
     "batch_rewards": ".physics.rollout", "rest_state": ".physics.rollout", "reward": ".physics.rollout",

@@ -53,6 +53,11 @@ def check_resolution(frequency_hz: float, dt: float, name: str = "frequency") ->
                          f"{1 / (MIN_STEPS_PER_CYCLE * dt):g} Hz or dt <= {1 / (MIN_STEPS_PER_CYCLE * frequency_hz):.3g} s")
 
 
+#: the widest search distribution EPHE accepts (logit units and cycles; docs/ephe.md): the sigmoid of
+#: Eq. 15's map is flat beyond |z| ≈ 10, and a phase width of one cycle already covers the circle
+MAX_SIGMA = 100.0
+
+
 def check_ephe(*, rollouts, elite, amplitude_max, frequency_min, frequency_max, sigma_floor,
                negative_rewards, initial_sigmas: dict | None = None) -> None:
     """``ValueError`` naming the field for EPHE settings that cannot run: rollouts M and elite K
@@ -74,7 +79,8 @@ def check_ephe(*, rollouts, elite, amplitude_max, frequency_min, frequency_max, 
     if not 0 < frequency_min < frequency_max:
         raise ValueError(f"need 0 < frequency_min < frequency_max, got {frequency_min!r}, {frequency_max!r}")
     for name, v in widths.items():
-        if not v > 0:
-            raise ValueError(f"{name} must be > 0, got {v!r}")
+        if not 0 < v <= MAX_SIGMA:
+            raise ValueError(f"{name} must be in (0, {MAX_SIGMA:g}], got {v!r} (a width in the search's logit and "
+                             "cycle coordinates: beyond a few units the sigmoid saturates and a phase wraps)")
     if negative_rewards not in NEGATIVE_REWARDS:
         raise ValueError(f"negative_rewards must be 'shift' or 'clip', got {negative_rewards!r}")

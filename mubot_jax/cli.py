@@ -19,6 +19,7 @@ import re
 import signal
 import sys
 import threading
+from pathlib import Path
 
 from . import __version__, commands
 from .commands import UsageError
@@ -143,6 +144,9 @@ def _stop_line(command: str, what: str) -> str:
 
 def main(argv=None) -> int:
     parser = build_parser()
+    if not (sys.argv[1:] if argv is None else argv):  # a bare `mubot-jax`: the commands, not one error line
+        parser.print_help(sys.stderr)
+        return 2
     args = parser.parse_args(argv)
     # a command's checks across its flags (set_defaults(check_args=…)), still before JAX loads
     check = getattr(args, "check_args", None)
@@ -151,6 +155,18 @@ def main(argv=None) -> int:
             check(args)
         except (UsageError, ValueError) as exc:
             print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
+            return 2
+    cache = args.compile_cache
+    if cache is not None and str(cache).strip().lower() not in ("off", "none", "0", ""):
+        # a folder typed on the command line that cannot hold the cache is refused, not silently dropped
+        try:
+            Path(cache).expanduser().mkdir(parents=True, exist_ok=True)
+            probe = Path(cache).expanduser() / f".mubot-jax-probe-{os.getpid()}"
+            probe.write_bytes(b"")
+            probe.unlink()
+        except OSError as exc:
+            print(f"mubot-jax {args.command}: error: --compile-cache {cache!r} cannot be used as the compile cache "
+                  f"({exc.strerror or exc}); give a writable folder, or 'off'", file=sys.stderr)
             return 2
     use_all_host_cores()  # before a command initialises a JAX backend
     quiet_xla_logs()

@@ -33,3 +33,16 @@ def pytest_sessionfinish(session):
     """The controller (not a worker: they share the folder) removes the cache folder it made."""
     if _OWN_CACHE and not hasattr(session.config, "workerinput"):
         shutil.rmtree(CACHE_DIR, ignore_errors=True)
+
+
+#: the test files that take longest (minutes each on two cores, mostly compiling), started first so
+#: that the two workers' last files are short ones; every other file follows in its usual order.
+#: Only the order changes: each file still runs whole on one worker (``--dist loadfile``).
+LONGEST_FIRST = ("test_transforms.py", "test_notebooks_gradient.py", "test_efficiency.py", "test_gradients.py",
+                 "test_notebooks.py", "test_reliability.py", "test_physics.py", "test_sharding.py", "test_cli.py",
+                 "test_codesign.py", "test_compile_once.py")
+
+
+def pytest_collection_modifyitems(config, items):
+    rank = {name: i for i, name in enumerate(LONGEST_FIRST)}
+    items.sort(key=lambda item: rank.get(item.path.name, len(rank)))  # stable: the rest keep their order

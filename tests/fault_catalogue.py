@@ -33,6 +33,10 @@ def prepare_inputs(folder: Path) -> None:
              **{**good, "body_length_m": 0.0})
     (folder / "notnpz.npz").write_text("not a zip")
     (folder / "nogait.json").write_text('{"x": 1}')
+    (folder / "adir.json").mkdir()
+    (folder / "anexplore" / "points").mkdir(parents=True)
+    (folder / "oldcodesign.json").write_text('{"method": "codesign", "noa": 1, "gait": {"amplitude_V": [1], '
+                                             '"phase_cycles": [0], "frequency_Hz": 2.0}}')
     (folder / "notjson.json").write_text("{not json")
     (folder / "gait3.json").write_text('{"noa": 3, "gait": {"amplitude_V": [1, 1, 1], "phase_cycles": [0, 0.2, 0.4], '
                                        '"frequency_Hz": 2.0}}')
@@ -72,6 +76,9 @@ CLI_CASES = [
     ("sweep --out ''", ["sweep", "--out", ""], 2, "empty path"),
     ("simulate --out ''", ["simulate", "--out", ""], 2, "empty path"),
     ("report ''", ["report", ""], 2, "empty path"),
+    ("report on an explore folder", ["report", "anexplore"], 2, "explore folder"),
+    ("--compile-cache an unusable folder", ["--compile-cache", _proc("cachex"), "simulate", "--duration", "0.1",
+                                            "--window", "0.1"], 2, "cannot be used as the compile cache"),
     ("drive of 1e9 Hz at 4 ms", ["simulate", "--frequency", "1e9", *SHORT], 2, "not resolved"),
     ("frequency band beyond the step", ["sweep", "--quick", "--dt", "0.05", "--frequency-band", "1,5", "--out", "s2"],
      2, "not resolved"),
@@ -82,6 +89,8 @@ CLI_CASES = [
     ("--gait file that is not JSON", ["simulate", "--gait", "notjson.json"], 2, "not valid JSON"),
     ("--gait file of another NoA", ["simulate", "--noa", "2", "--gait", "gait3.json"], 2, "--noa 3"),
     ("--gait file missing", ["animate", "--gait", "missing.json", "--out", "a.gif"], 2, "no such file"),
+    ("--gait a folder", ["simulate", "--gait", "adir.json"], 2, "is a folder"),
+    ("--gait co-design file without its model", ["simulate", "--gait", "oldcodesign.json"], 2, "rerun"),
     # output paths (the audit's item 6)
     ("sweep --out an existing file", ["sweep", "--quick", "--out", "afile"], 2, "is a file"),
     ("sweep --out a path under a file", ["sweep", "--quick", "--out", "afile/sub"], 2, "is a file"),
@@ -194,4 +203,27 @@ def api_cases():
         ("SweepSettings(amplitude_max=inf)", lambda: SweepSettings(amplitude_max=float("inf")), "amplitude_max"),
         ("SweepSettings(dt=0.05 with f up to 2.5 Hz)", lambda: SweepSettings(dt=0.05, duration=6.0, window=2.0),
          "not resolved"),
+        # mismatched or mistyped arguments that raised IndexError/AttributeError/TypeError, or ran
+        ("diagnose(trajectory of NoA 4, model NoA 2)",
+         lambda: mj.diagnose(m2, g2, mj.Trajectory(np.zeros(3), np.zeros((3, 8)), np.zeros((3, 8)), np.zeros((3, 2)))),
+         "NoA=2"),
+        ("reward_and_grad(model=None)", lambda: gr.reward_and_grad(None, g2, o), "model"),
+        ("optimize_gait_ephe(config='ephe')", lambda: ps.optimize_gait_ephe(m2, o, config="ephe", updates=1), "config"),
+        ("optimize_gait(key=5)", lambda: ga.optimize_gait(m2, o, key=5, restarts=1, steps=1), "key"),
+        ("optimize_gait(z0 with NaN)", lambda: ga.optimize_gait(m2, o, z0=np.full((1, 4), nan), restarts=1, steps=1),
+         "z0"),
+        ("simulate(state='bogus')", lambda: mj.simulate(m2, g2, o, state="bogus"), "state"),
+        ("reward(state of a NoA 4 model)", lambda: mj.reward(m2, g2, o, mj.rest_state(mj.make_model(noa=4))), "state"),
+        ("reward(a 1e9 Hz drive at dt 4 ms)", lambda: mj.reward(m2, mj.make_gait([1, 1], [0, 0], 1e9), o),
+         "not resolved"),
+        ("batch_rewards(1e9 Hz in a batch)",
+         lambda: mj.batch_rewards(m2, mj.make_gait(np.ones((2, 2)), np.zeros((2, 2)), [2.0, 1e9]), o), "not resolved"),
+        ("batch_rewards(a list of gaits)", lambda: mj.batch_rewards(m2, [g2, g2], o), "stack_gaits"),
+        ("stack_gaits(NoA 2 and 3)", lambda: mj.stack_gaits([g2, mj.travelling_wave_gait(3)]), "NoA"),
+        ("make_gait(complex amplitude)", lambda: mj.make_gait([1 + 2j, 1], [0, 0], 2), "amplitude"),
+        ("make_gait(True as volts)", lambda: mj.make_gait([True, 1.0], [0, 0], 2), "amplitude"),
+        ("EPHEConfig(noa=True)", lambda: ephe.EPHEConfig(noa=True), "noa"),
+        ("EPHEConfig(sigma_floor=1e308)", lambda: ephe.EPHEConfig(noa=2, sigma_floor=1e308), "sigma_floor"),
+        ("ephe.tell(complex rewards)", lambda: ephe.tell(st, z, jnp.ones(4) * (1 + 1j), cfg), "rewards"),
+        ("ephe.tell(a NaN sample)", lambda: ephe.tell(st, z.at[0, 0].set(nan), jnp.ones(4), cfg), "z must be finite"),
     ]

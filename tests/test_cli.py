@@ -322,17 +322,35 @@ def test_a_slow_compile_is_announced_with_its_time():
     assert all(is_compile_notice(ln) for ln in lines)
 
 
+def _printed_speed_cm_s(text: str) -> float:
+    return float([ln for ln in text.splitlines() if ln.startswith("speed:")][0].split()[1])
+
+
 def test_optimize_output_feeds_simulate_and_animate_with_gait(tmp_path, capsys):
-    """`optimize --out best.json` → `simulate --gait best.json` swims the optimiser's best gait: the
-    speed printed is the one optimize recorded for it."""
+    """`optimize --out best.json` → `simulate --gait best.json` swims the optimiser's robot (HM-3,
+    C_f 0.1: not the defaults), gait and swim: with no other flag the speed printed is the one
+    optimize recorded; a model flag typed overrides the file's value and is reported."""
     best = tmp_path / "best.json"
-    common = ["--noa", "1", "--duration", "0.4", "--window", "0.2", "--quiet-compile"]
-    assert run_cli(["optimize", "--method", "ephe", *common, "--steps", "1", "--rollouts", "4", "--out", str(best)]) == 0
-    recorded = json.loads(best.read_text())["best_reward_m_s"]
+    swim = ["--duration", "0.4", "--window", "0.2"]
+    robot = ["--noa", "1", "--hm", "3", "--cf", "0.1"]
+    assert run_cli(["optimize", "--method", "ephe", *robot, *swim, "--quiet-compile", "--steps", "1",
+                    "--rollouts", "4", "--out", str(best)]) == 0
+    doc = json.loads(best.read_text())
+    assert doc["model"]["ca"] == 1.0 and doc["model"]["cp"] == 0.5 and doc["model"]["cf"] == 0.1
     capsys.readouterr()
-    assert run_cli(["simulate", *common, "--gait", str(best)]) == 0
-    line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("speed:")][0]
-    assert float(line.split()[1]) == pytest.approx(100 * recorded, rel=1e-6, abs=1e-3)
+    assert run_cli(["simulate", "--gait", str(best), "--quiet-compile"]) == 0
+    out = capsys.readouterr().out
+    assert "the robot, gait and swim of this optimize result" in out and "overridden" not in out
+    assert "HM-3 (Ca 1, Cp 0.5)" in out and "swim: 0.4 s" in out
+    assert _printed_speed_cm_s(out) == pytest.approx(100 * doc["best_reward_m_s"], rel=1e-6, abs=1e-3)
+    # typed flags win, and say so: HM-4 is another robot, so another speed
+    assert run_cli(["simulate", "--gait", str(best), "--hm", "4", "--quiet-compile"]) == 0
+    out = capsys.readouterr().out
+    assert "overridden by the flags given: --hm HM-4 (the file's HM-3)" in out and "HM-4 (Ca 1, Cp 1)" in out
+    assert _printed_speed_cm_s(out) != pytest.approx(100 * doc["best_reward_m_s"], rel=1e-3)
+    assert run_cli(["simulate", "--gait", str(best), "--noa", "2"]) == 2  # the gait has one amplitude
+    assert "NoA=1, but --noa 2 was given" in capsys.readouterr().err
+    common = ["--noa", "1", *swim, "--quiet-compile"]
     gif = tmp_path / "best.gif"
     assert run_cli(["animate", *common, "--gait", str(best), "--out", str(gif), "--dpi", "20", "--no-progress"]) == 0
     assert gif.is_file()
@@ -380,3 +398,9 @@ def test_version_flag(capsys):
 
     assert run_cli(["--version"]) == 0
     assert capsys.readouterr().out.strip() == f"mubot-jax {mubot_jax.__version__}"
+
+
+def test_a_bare_mubot_jax_prints_the_commands(capsys):
+    assert run_cli([]) == 2
+    err = capsys.readouterr().err
+    assert err.startswith("usage: mubot-jax") and all(c in err for c in ("sweep", "simulate", "explore", "optimize"))

@@ -257,3 +257,13 @@ def test_cli_codesign_writes_json(tmp_path, capsys):
     gait = mj.gait_from_dict(doc["gait"])
     assert gait.noa == 2
     assert [p.name for p in tmp_path.iterdir()] == ["codesign.json"]  # atomic write: no temp file left
+    # the file is a complete swimmer: `simulate --gait` rebuilds the co-designed robot (its joint and
+    # fin stiffness, not the flags' defaults) and swims the recorded speed
+    assert doc["model"]["fin_stiffness_ratio"] == pytest.approx(doc["design"]["fin_stiffness_ratio"])
+    assert doc["model"]["joint_stiffness"] == pytest.approx(doc["design"]["joint_stiffness"])
+    capsys.readouterr()
+    assert main(["simulate", "--gait", str(out)]) == 0
+    text = capsys.readouterr().out
+    assert "the robot, gait and swim of this co-design result" in text
+    speed = float([ln for ln in text.splitlines() if ln.startswith("speed:")][0].split()[1])
+    assert speed == pytest.approx(100 * doc["best_reward_m_s"], abs=5e-4)  # printed to 1e-3 cm/s

@@ -191,6 +191,15 @@ def test_cli_quick_writes_results_figures_and_summary(tmp_path, capsys):
     assert len(index["points"]) == 3 and all(math.isfinite(p["speed_cm_s"]) for p in index["points"])
     text = (out / "summary.md").read_text()
     assert "Fastest point" in text and text.count("| noa2_") == 3
+    # a point record is a gait file: `simulate --gait` swims the point's robot at its recorded speed
+    record = sorted((out / "points").glob("*.json"))[-1]
+    doc = json.loads(record.read_text())
+    capsys.readouterr()
+    assert main(["simulate", "--gait", str(record)]) == 0
+    said = capsys.readouterr().out
+    assert f"explore point {doc['point']['name']}" in said
+    speed = float([ln for ln in said.splitlines() if ln.startswith("speed:")][0].split()[1])
+    assert speed == pytest.approx(doc["summary"]["speed_cm_s"], abs=5e-4)  # printed to 1e-3 cm/s
 
 
 def test_the_result_counts_diverged_rollouts_per_point_over_its_repeats():

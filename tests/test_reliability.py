@@ -86,6 +86,17 @@ def test_make_model_accepts_the_hm_number_the_docs_promise():
     assert float(mj.make_model(noa=2, hm=3).ca) == float(mj.make_model(noa=2, hm="HM-3").ca)
 
 
+def test_numpy_integers_are_accepted_where_python_ints_are_and_gaits_stack():
+    import mubot_jax as mj
+    from mubot_jax.optimise import ephe
+
+    cfg = ephe.EPHEConfig(noa=np.int64(2), rollouts=np.int32(4), elite=np.int64(2))
+    assert cfg == ephe.EPHEConfig(noa=2, rollouts=4, elite=2) and type(cfg.noa) is int  # hashed as the int config
+    g = mj.stack_gaits([mj.travelling_wave_gait(2), mj.make_gait([1.0, 2.0], [0.0, 0.5], 1.5)])
+    assert np.shape(g.amplitude) == (2, 2) and np.asarray(g.frequency).tolist() == [2.0, 1.5]
+    assert np.asarray(g.amplitude)[1].tolist() == [1.0, 2.0] and np.asarray(g.phase)[1].tolist() == [0.0, 0.5]
+
+
 # ---- damaged state ----------------------------------------------------------------------------
 
 

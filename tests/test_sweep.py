@@ -26,6 +26,20 @@ def quick_dir(tmp_path_factory):
     return out
 
 
+def test_a_case_record_is_a_gait_file_that_swims_its_recorded_speed(quick_dir, capsys):
+    """`simulate --gait cases/<case>.json` rebuilds the case's robot (HM-3 here: not the default) and
+    the sweep's swim, and swims the best repeat's final gait at the speed the record gives."""
+    record = quick_dir / "cases" / "noa2_H_HM-3.json"
+    d = json.loads(record.read_text())
+    capsys.readouterr()
+    assert main(["simulate", "--gait", str(record)]) == 0
+    out = capsys.readouterr().out
+    assert "sweep case noa2_H_HM-3" in out and "HM-3 (Ca 1, Cp 0.5)" in out
+    assert f"swim: {d['settings']['duration']:g} s at dt {d['settings']['dt']:g} s" in out
+    speed = float([ln for ln in out.splitlines() if ln.startswith("speed:")][0].split()[1])
+    assert speed == pytest.approx(d["summary"]["speed_cm_s"], abs=5e-4)  # printed to 1e-3 cm/s
+
+
 def test_quick_sweep_files_and_fields(quick_dir):
     for name in ("settings.json", "results.csv", "summary.md", "checkpoints/noa2.npz",
                  "figures/fig4_speed.png", "figures/fig5_wavelength.png", "figures/fig6_thrust_torque.png",

@@ -31,6 +31,10 @@ def load_cases(out) -> list:
     """Every case record of the results folder ``out`` (each checked), in Table I's order."""
     out = Path(out)
     files = sorted((out / "cases").glob("*.json"))
+    if not files and (out / "points").is_dir():
+        raise FileNotFoundError(f"{out} is an explore folder, not a sweep's: rerun the `mubot-jax explore` command "
+                                "that made it to redraw its figures and summary.md (a finished folder is served "
+                                "without simulating)")
     if not files:
         raise FileNotFoundError(f"no case results in {out / 'cases'} (run `mubot-jax sweep --out {out}` first)")
     cases = [read_case(f) for f in files]  # each checked: a damaged record is named, not a KeyError

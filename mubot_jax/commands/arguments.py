@@ -3,6 +3,7 @@ checked value, or a one-line error, before JAX loads."""
 
 from __future__ import annotations
 
+import argparse
 import math
 import os
 
@@ -14,6 +15,15 @@ from . import UsageError
 #: grows with NoA (about 20 s at NoA 4 on two cores) and NoA in the hundreds would compile for hours
 #: before failing; the Python API takes any NoA
 MAX_CLI_NOA = 32
+
+
+class Given(argparse.Action):
+    """``store``, and note the flag's dest in ``namespace.given`` (a set): the flags the user typed,
+    as opposed to defaults, so that a gait file's own model and swim fill the others."""
+
+    def __call__(self, parser, namespace, values, option_string=None):
+        setattr(namespace, self.dest, values)
+        namespace.given = {*(getattr(namespace, "given", None) or ()), self.dest}
 
 
 def _argparse_error(message):

@@ -160,7 +160,7 @@ def run(args) -> int:
     from ..optimise import ephe, gradient_ascent as ga, policy_search as ps
     from ..physics.adjoint import reverse_mode
     from ..physics.gait import gait_to_dict
-
+    from ..physics.model import model_to_dict
     from ..physics.rollout import Objective
 
     model, labels = build_model(args)
@@ -237,6 +237,7 @@ def run(args) -> int:
     if args.out is not None:
         doc = {
             "method": args.method, "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
+            "model": model_to_dict(model),  # the whole robot: 'simulate --gait' rebuilds exactly this one
             "ca": float(model.ca), "cp": float(model.cp), "ar": float(model.aspect_ratio), "cf": float(model.cf),
             "cd": float(model.cd), "resistance": float(model.resistance),
             "amplitude_max": config.amplitude_max, "frequency_band": [config.frequency_min, config.frequency_max],
@@ -268,6 +269,7 @@ def _run_codesign(args, model, labels, options, key, bounds) -> int:
     from ..optimise import codesign as cd, ephe
     from ..physics.adjoint import reverse_mode
     from ..physics.gait import gait_to_dict
+    from ..physics.model import model_to_dict
 
     steps = cd.DEFAULT_STEPS if args.steps is None else args.steps
     restarts = cd.DEFAULT_RESTARTS if args.restarts is None else args.restarts
@@ -288,7 +290,8 @@ def _run_codesign(args, model, labels, options, key, bounds) -> int:
     best, bl = res.best_reward, float(res.best_model.body_length)
     print(f"best: {100 * best:.3f} cm/s = {best / bl:.4f} BL/s (restart {res.best_restart}, step {res.best_step}; "
           f"{res.n_swims} swims simulated, each a forward swim and its adjoint)")
-    print("best design: " + ", ".join(f"{n} {res.best_design[n]:.4g}" for n in space.names)
+    unit = {n: u.split(" (")[0].replace("—", "") for n, u in cd.DESIGN_UNITS.items()}  # "N·m/rad (K̃b)" → "N·m/rad"
+    print("best design: " + ", ".join(f"{n} {res.best_design[n]:.4g} {unit[n]}".rstrip() for n in space.names)
           + f" (K̂b {float(res.best_model.normalized_stiffness_nmm):.4g} N·mm/rad)")
     gd = gait_to_dict(res.best_gait)
     print(f"best gait: f {gd['frequency_Hz']:.3f} Hz, e [{', '.join(f'{a:.3f}' for a in gd['amplitude_V'])}] V, "
@@ -297,6 +300,7 @@ def _run_codesign(args, model, labels, options, key, bounds) -> int:
     if args.out is not None:
         doc = {
             "method": "codesign", "noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"],
+            "model": model_to_dict(res.best_model),  # the co-designed robot, every field
             "ca": float(model.ca), "cp": float(model.cp), "cf": float(model.cf), "cd": float(model.cd),
             "resistance": float(model.resistance), "amplitude_max": config.amplitude_max,
             "frequency_band": [config.frequency_min, config.frequency_max], "seed": args.seed,

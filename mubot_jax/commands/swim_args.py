@@ -2,7 +2,9 @@
 
 * :func:`add_model_args` — the model flags (NoA, stiffness, HM or C_a/C_p, AR, C_f, C_d, R) of
   ``simulate``, ``animate``, ``optimize`` and ``pareto``; :func:`build_model` turns them into a model.
-* :func:`add_gait_args` / :func:`build_gait` — a hand-made gait or a gait file (``simulate``, ``animate``).
+* :func:`add_gait_args` / :func:`build_gait` — a hand-made gait or a gait file (``simulate``,
+  ``animate``); a gait file is a complete swimmer (:mod:`.swimmer_file`): :func:`build` takes its
+  robot and swim, with the typed flags over them.
 * :func:`add_integration_args` / :func:`build_options` — duration, window, dt (and save-every).
 * :func:`add_model_gait_args` / :func:`build` — all three, as ``simulate`` and ``animate`` use them.
 
@@ -15,14 +17,13 @@ before JAX loads (the functions that build models and gaits import the physics w
 from __future__ import annotations
 
 import math
-import os
 from typing import TYPE_CHECKING
 
 import numpy as np
 
 from .. import defaults as _d
 from . import UsageError
-from .arguments import MAX_CLI_NOA, noa_type, parse_floats, path_type, positive_int_type
+from .arguments import MAX_CLI_NOA, Given, noa_type, parse_floats, path_type, positive_int_type
 from .work import MAX_SWIM_ESTIMATE_S, check_work
 
 if TYPE_CHECKING:
@@ -42,17 +43,17 @@ DEFAULT_PHASE_LAG = 0.25  # cycles per joint (a quarter wave per segment)
 def add_model_args(parser) -> None:
     """Add the model flags (Table I presets and the Eq. 1/Eq. 7 coefficients)."""
     m = parser.add_argument_group("model")
-    m.add_argument("--noa", type=noa_type, default=4, help=f"number of actuators NoA, 1..{MAX_CLI_NOA} (default 4)")
-    m.add_argument("--stiffness", default="H",
+    m.add_argument("--noa", action=Given, type=noa_type, default=4, help=f"number of actuators NoA, 1..{MAX_CLI_NOA} (default 4)")
+    m.add_argument("--stiffness", action=Given, default="H",
                    help="H, M, L (Table I) or the normalised stiffness K̂b in N·mm/rad (default H)")
-    m.add_argument("--hm", default=None,
+    m.add_argument("--hm", action=Given, default=None,
                    help="hydrodynamic preset 1-4 or HM-1..HM-4 (default HM-4 unless both --ca and --cp are given)")
-    m.add_argument("--ca", type=float, default=None, help="added-mass coefficient C_a (overrides --hm)")
-    m.add_argument("--cp", type=float, default=None, help="pressure coefficient C_p (overrides --hm)")
-    m.add_argument("--ar", type=float, default=_d.PAPER_AR, help=f"segment aspect ratio AR = l/h (default {_d.PAPER_AR:g})")
-    m.add_argument("--cf", type=float, default=_d.PAPER_CF, help=f"friction coefficient C_f (default {_d.PAPER_CF:g})")
-    m.add_argument("--cd", type=float, default=_d.PAPER_CD, help=f"drag coefficient C_d (default {_d.PAPER_CD:g})")
-    m.add_argument("--resistance", type=float, default=_d.COIL_RESISTANCE,
+    m.add_argument("--ca", action=Given, type=float, default=None, help="added-mass coefficient C_a (overrides --hm)")
+    m.add_argument("--cp", action=Given, type=float, default=None, help="pressure coefficient C_p (overrides --hm)")
+    m.add_argument("--ar", action=Given, type=float, default=_d.PAPER_AR, help=f"segment aspect ratio AR = l/h (default {_d.PAPER_AR:g})")
+    m.add_argument("--cf", action=Given, type=float, default=_d.PAPER_CF, help=f"friction coefficient C_f (default {_d.PAPER_CF:g})")
+    m.add_argument("--cd", action=Given, type=float, default=_d.PAPER_CD, help=f"drag coefficient C_d (default {_d.PAPER_CD:g})")
+    m.add_argument("--resistance", action=Given, type=float, default=_d.COIL_RESISTANCE,
                    help=f"coil resistance R, ohm (default {_d.COIL_RESISTANCE:g}, docs/calibration.md)")
 
 
@@ -67,9 +68,11 @@ def add_gait_args(parser) -> None:
     ph.add_argument("--phase-lag", type=float, default=None,
                     help=f"one phase lag per joint in cycles: Ψ_j = -(j-1)·lag mod 1 (default {DEFAULT_PHASE_LAG})")
     g.add_argument("--gait", default=None, metavar="FILE.json", type=path_type,
-                   help="take the gait from a JSON file instead: the output of 'mubot-jax optimize --out', or any "
-                        "record with amplitude_V, phase_cycles and frequency_Hz (replaces --amplitude, --phase, "
-                        "--phase-lag and --frequency)")
+                   help="swim the robot, gait and swim of a JSON file: 'mubot-jax optimize --out' (co-design "
+                        "included), a sweep's cases/*.json, an explore's points/*.json, or a bare gait record "
+                        "(amplitude_V, phase_cycles, frequency_Hz: the flags are the model). Replaces --amplitude, "
+                        "--phase, --phase-lag and --frequency; a model or swim flag given overrides the file's, "
+                        "and is reported")
     g.add_argument("--frequency", type=float, default=DEFAULT_FREQUENCY,
                    help=f"input frequency f, Hz, > 0 and resolved by at least 10 steps of --dt per cycle "
                         f"(default {DEFAULT_FREQUENCY})")
@@ -78,16 +81,16 @@ def add_gait_args(parser) -> None:
 def add_integration_args(parser, *, save_every: bool = True) -> None:
     """Add the integration flags (defaults: :class:`~mubot_jax.physics.rollout.SimOptions`)."""
     s = parser.add_argument_group("integration")
-    s.add_argument("--duration", type=float, default=_d.DURATION,
+    s.add_argument("--duration", action=Given, type=float, default=_d.DURATION,
                    help=f"swim length, s, a whole number of --dt steps; work estimated over 24 h is refused "
                         f"(default {_d.DURATION:g}, the paper's)")
-    s.add_argument("--window", type=float, default=_d.WINDOW,
+    s.add_argument("--window", action=Given, type=float, default=_d.WINDOW,
                    help=f"reward window at the end of the swim, s, 0 < window <= duration (default {_d.WINDOW:g}, "
                         "the paper's)")
-    s.add_argument("--dt", type=float, default=_d.DT, help=f"time step, s, > 0 (default {_d.DT:g}, "
+    s.add_argument("--dt", action=Given, type=float, default=_d.DT, help=f"time step, s, > 0 (default {_d.DT:g}, "
                    "docs/convergence.md)")
     if save_every:
-        s.add_argument("--save-every", type=positive_int_type, default=_d.SAVE_EVERY,
+        s.add_argument("--save-every", action=Given, type=positive_int_type, default=_d.SAVE_EVERY,
                        help=f"steps between stored samples, >= 1 (default {_d.SAVE_EVERY})")
 
 
@@ -116,24 +119,14 @@ def build_model(args):
 
 
 def load_gait_file(path: str, noa: int):
-    """The gait in a JSON file (``optimize --out``'s, whose ``gait`` entry is used, or a bare gait
-    record), checked to have ``noa`` actuators; one-line errors naming the file."""
-    from ..physics.gait import gait_from_dict
-    from ..io import read_json
+    """The gait of a gait file (:mod:`.swimmer_file`), checked to have ``noa`` actuators; one-line
+    errors naming the file."""
+    from .swimmer_file import load_swimmer_file
 
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"--gait: no such file: {path!r}")
-    doc = read_json(path, "gait record")
-    record = doc.get("gait", doc) if isinstance(doc, dict) else doc
-    if not isinstance(record, dict):
-        raise UsageError(f"--gait {path!r} holds no gait record (amplitude_V, phase_cycles, frequency_Hz)")
-    try:
-        gait = gait_from_dict(record)
-    except ValueError as exc:
-        raise UsageError(f"--gait {path!r}: {exc}") from None
+    gait = load_swimmer_file(path).gait
     if gait.noa != noa:
-        hint = f" (the file's model: --noa {doc['noa']})" if isinstance(doc, dict) and "noa" in doc else ""
-        raise UsageError(f"--gait {path!r} holds a gait for NoA={gait.noa}, but the model has NoA={noa}{hint}")
+        raise UsageError(f"--gait {path!r} holds a gait for NoA={gait.noa}, but the model has NoA={noa} "
+                         f"(the file's model: --noa {gait.noa})")
     return gait
 
 
@@ -163,12 +156,38 @@ def build_gait(args, noa: int):
     return make_gait(amplitude=amplitude, phase=phase, frequency=args.frequency)
 
 
-def build_options(args) -> SimOptions:
-    """Namespace (of :func:`add_integration_args`) → :class:`SimOptions` (validated there)."""
+def build_options(args, swim: dict | None = None) -> SimOptions:
+    """Namespace (of :func:`add_integration_args`) → :class:`SimOptions` (validated there); a flag
+    not typed takes its value from ``swim`` (a gait file's duration, window, dt) when given."""
     from ..physics.rollout import SimOptions
+    from .swimmer_file import given
 
-    return SimOptions(dt=args.dt, duration=args.duration, window=args.window,
-                      save_every=getattr(args, "save_every", _d.SAVE_EVERY))
+    typed = given(args)
+    value = {k: getattr(args, k) if k in typed or not swim else swim[k] for k in ("dt", "duration", "window")}
+    return SimOptions(**value, save_every=getattr(args, "save_every", _d.SAVE_EVERY))
+
+
+def _from_gait_file(args):
+    """``(model, gait, options, labels)`` of ``--gait FILE`` (:mod:`.swimmer_file`): the file's robot
+    and swim, with each typed model or swim flag over it; prints what came from where."""
+    from .swimmer_file import SWIM_FLAGS, given, load_swimmer_file, swimmer_model
+
+    file = load_swimmer_file(args.gait)
+    if file.model is None:  # a bare gait: the flags are the model, as they always were
+        model, labels = build_model(args)
+        if file.gait.noa != model.noa:
+            raise UsageError(f"--gait {args.gait!r} holds a gait for NoA={file.gait.noa}, but the model has "
+                             f"NoA={model.noa} (the file's model: --noa {file.gait.noa})")
+        print(f"--gait {args.gait}: a bare gait record; the model and swim are the flags'")
+        return model, file.gait, build_options(args), labels
+    model, labels, notes = swimmer_model(file, args)
+    notes += [f"--{k} {getattr(args, k):g} (the file's {file.swim[k]:g})" for k in SWIM_FLAGS
+              if k in given(args) and getattr(args, k) != file.swim[k]]
+    recorded = "" if file.speed_m_s is None else f", which records {100 * file.speed_m_s:.3f} cm/s"
+    print(f"--gait {args.gait}: the robot, gait and swim of this {file.kind}{recorded}")
+    if notes:
+        print("  overridden by the flags given: " + "; ".join(notes))
+    return model, file.gait, build_options(args, file.swim), labels
 
 
 def build(args):
@@ -176,8 +195,11 @@ def build(args):
     simulate (resolution of the drive, run time, memory); UsageError/ValueError on bad input."""
     from ..physics.integrate import check_resolution
 
-    model, labels = build_model(args)
-    gait, options = build_gait(args, model.noa), build_options(args)
+    if getattr(args, "gait", None) is not None:
+        model, gait, options, labels = _from_gait_file(args)
+    else:
+        model, labels = build_model(args)
+        gait, options = build_gait(args, model.noa), build_options(args)
     check_resolution(float(gait.frequency), options.dt, "--frequency")
     samples = options.n_steps // options.save_every + 1
     # stored samples: q, qd (NoA+4 each), com (2), the polyline (NoA+3 points × 2), float64 on the host

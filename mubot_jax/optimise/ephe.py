@@ -38,7 +38,7 @@ import numpy as np
 
 from ..defaults import (AMPLITUDE_MAX, DEFAULT_ELITE, DEFAULT_ROLLOUTS, FREQUENCY_MAX, FREQUENCY_MIN,
                         SIGMA_FLOOR)
-from ..checks import check_ephe
+from ..checks import check_count, check_ephe
 from ..xla import jit
 
 # ---- settings (docs/ephe.md; the bounds are not in the paper: docs/parameters.md) ---------------
@@ -78,8 +78,13 @@ class EPHEConfig:
     negative_rewards: str = "shift"
 
     def __post_init__(self):
-        if not (isinstance(self.noa, int) and self.noa >= 1):
-            raise ValueError(f"noa must be an integer >= 1, got {self.noa!r}")
+        # NumPy integers are accepted (as make_model accepts them) and stored as ints: the config is a
+        # static argument of the jitted update, hashed by value
+        for name in ("noa", "rollouts", "elite"):
+            value = getattr(self, name)
+            if not isinstance(value, bool) and isinstance(value, np.integer):
+                object.__setattr__(self, name, int(value))
+        object.__setattr__(self, "noa", check_count("noa", self.noa))
         check_ephe(rollouts=self.rollouts, elite=self.elite, amplitude_max=self.amplitude_max,
                    frequency_min=self.frequency_min, frequency_max=self.frequency_max, sigma_floor=self.sigma_floor,
                    negative_rewards=self.negative_rewards,
@@ -170,7 +175,7 @@ def init(key, config: EPHEConfig, dtype=None) -> EPHEState:
     Amplitude and frequency logits of η are ~ U(−r, r) with r = ``initial_mean_logit_range``;
     phases ~ U(0, 1) cycles.  σ = ``initial_sigma_logit`` on logits, ``initial_sigma_phase`` on phases.
     """
-    _check_key(key)
+    check_key(key)
     dtype = dtype or jnp.result_type(float)
     d = config.dim
     pm = phase_mask(config.noa)
@@ -199,7 +204,7 @@ def _check_state(state: EPHEState, config: EPHEConfig) -> None:
                          f"{config.noa}, got {jnp.shape(state.mean)} and {jnp.shape(state.std)}")
 
 
-def _check_key(key) -> None:
+def check_key(key) -> None:
     if not (hasattr(key, "shape") and hasattr(key, "dtype")) or not (
             jnp.issubdtype(key.dtype, jax.dtypes.prng_key) or (key.shape == (2,) and key.dtype == jnp.uint32)):
         raise ValueError(f"key must be a JAX PRNG key (jax.random.PRNGKey(seed) or jax.random.key(seed)), got {key!r}")
@@ -208,7 +213,7 @@ def _check_key(key) -> None:
 def ask(state: EPHEState, key, config: EPHEConfig):
     """Sample M unbounded parameter vectors ``z`` (M, 2·NoA) from N(η, diag σ²)."""
     _check_state(state, config)
-    _check_key(key)
+    check_key(key)
     eps = jax.random.normal(key, (config.rollouts, config.dim), state.mean.dtype)
     return state.mean + state.std * eps
 
@@ -254,7 +259,13 @@ def tell(state: EPHEState, z, rewards, config: EPHEConfig):
     valid rewards (NaN if none), ``n_invalid`` (this update), ``n_valid_elite``.
     """
     _check_state(state, config)
+    for name, v in (("z", z), ("rewards", rewards)):
+        if jnp.iscomplexobj(v):  # a cast to the float dtype would drop the imaginary part silently
+            raise ValueError(f"{name} must be real numbers, got a complex array")
     z = jnp.asarray(z)
+    if not isinstance(z, jax.core.Tracer) and not bool(jnp.all(jnp.isfinite(z))):
+        # a non-finite sample would become the mean and σ (NaN) of every later update
+        raise ValueError("z must be finite: a sample holds NaN or inf (samples come from ask)")
     if z.shape != (config.rollouts, config.dim):
         raise ValueError(f"z must have shape (rollouts, 2·NoA) = ({config.rollouts}, {config.dim}), got {z.shape}")
     rewards = jnp.asarray(rewards, z.dtype)

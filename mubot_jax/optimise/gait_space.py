@@ -50,14 +50,19 @@ def numpy_gait(gait: Gait) -> Gait:
                 frequency=np.asarray(gait.frequency))
 
 
-def check_search(noa: int, config: ephe.EPHEConfig | None, restarts, **counts) -> ephe.EPHEConfig:
-    """Validate the arguments both optimisers share; returns the EPHE config to use.
+def check_search(noa: int, config: ephe.EPHEConfig | None, restarts, key=None, **counts) -> ephe.EPHEConfig:
+    """Validate the arguments both optimisers share (``key``: None or a JAX PRNG key); returns the
+    EPHE config to use.
 
     ``counts`` maps a name to (value, minimum), e.g. ``steps=(steps, 0)``.
     """
     for name, (value, minimum) in {"restarts": (restarts, 1), **counts}.items():
         if not (isinstance(value, int) and not isinstance(value, bool) and value >= minimum):
             raise ValueError(f"{name} must be an integer >= {minimum}, got {value!r}")
+    if config is not None and not isinstance(config, ephe.EPHEConfig):
+        raise ValueError(f"config must be an ephe.EPHEConfig or None, got {config!r}")
+    if key is not None:
+        ephe.check_key(key)
     config = config or ephe.EPHEConfig(noa=noa)
     if config.noa != noa:
         raise ValueError(f"config.noa={config.noa} but the model has NoA={noa}")

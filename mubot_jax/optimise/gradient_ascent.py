@@ -108,7 +108,9 @@ def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *,
     ``options.objective`` when given; every reverse mode differentiates the power objectives (the
     batched adjoint through the stored states, docs/model.md §8).
     """
-    config = check_search(model.noa, config, restarts, steps=(steps, 0))
+    if not isinstance(model, Model):
+        raise ValueError(f"model must be a mubot_jax Model (make_model), got {type(model).__name__}")
+    config = check_search(model.noa, config, restarts, key, steps=(steps, 0))
     options = with_objective(options, objective)
     tx = make_optimizer(optimizer, learning_rate, clip)
     if z0 is None:
@@ -118,6 +120,8 @@ def optimize_gait(model: Model, options: SimOptions = SimOptions(), key=None, *,
         z = jnp.asarray(z0, dtype=jnp.result_type(float))
         if z.shape != (restarts, config.dim):
             raise ValueError(f"z0 must have shape ({restarts}, {config.dim}), got {z.shape}")
+        if not bool(jnp.all(jnp.isfinite(z))):  # else every step's gradient is NaN, found only at the end
+            raise ValueError("z0 must be finite: a starting point holds NaN or inf")
     model = as_float(model)
     opt_state = tx.init(z)
     curves, best_curve, wall = [], [], []

@@ -112,7 +112,9 @@ def optimize_gait_ephe(model: Model, options: SimOptions = SimOptions(), key=Non
     replaces ``options.objective`` when given (default: the options', the paper's speed).  Every
     "reward" of the result is then that objective's J, m/s.
     """
-    config = check_search(model.noa, config, restarts, updates=(updates, 1))
+    if not isinstance(model, Model):
+        raise ValueError(f"model must be a mubot_jax Model (make_model), got {type(model).__name__}")
+    config = check_search(model.noa, config, restarts, key, updates=(updates, 1))
     options = with_objective(options, objective)
     key = jax.random.PRNGKey(0) if key is None else key
     k_run = jax.random.fold_in(key, 1)

@@ -13,6 +13,7 @@ from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from . import dynamics, hydro
 from ..xla import jit
@@ -141,7 +142,18 @@ def diagnose_state(model: Model, gait: Gait, params, t, q, qd) -> Diagnostics:
 
 @jit
 def diagnose(model: Model, gait: Gait, trajectory: Trajectory) -> Diagnostics:
-    """Diagnostics at every stored sample of ``trajectory`` (one swimmer)."""
+    """Diagnostics at every stored sample of ``trajectory`` (one swimmer).  ``ValueError`` when the
+    model, gait and trajectory are not of one swimmer (a trajectory of another NoA, a batch)."""
+    from .rollout import SimOptions, check_swimmer
+
+    check_swimmer(model, gait, SimOptions(), drive=False)  # the swim's dt is not known here
+    if not isinstance(trajectory, Trajectory):
+        raise ValueError(f"trajectory must be a mubot_jax Trajectory (simulate), got {type(trajectory).__name__}")
+    n = model.noa + 4
+    if np.ndim(trajectory.q) != 2 or np.shape(trajectory.q)[1:] != (n,) or np.shape(trajectory.qd) != np.shape(
+            trajectory.q) or np.shape(trajectory.t) != np.shape(trajectory.q)[:1]:
+        raise ValueError(f"trajectory must be one swim of the model's NoA={model.noa}: t (T,), q and qd (T, {n}); got "
+                         f"{np.shape(trajectory.t)}, {np.shape(trajectory.q)}, {np.shape(trajectory.qd)}")
     params = dynamics.step_params(model, gait)
     return jax.vmap(lambda t, q, qd: diagnose_state(model, gait, params, t, q, qd))(
         trajectory.t, trajectory.q, trajectory.qd

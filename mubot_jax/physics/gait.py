@@ -32,6 +32,13 @@ class Gait:
         return int(np.shape(self.amplitude)[-1])
 
 
+def _holds_bool_or_complex(v) -> bool:
+    """Whether a (nested) list or tuple holds a bool or a complex number (NumPy would cast them)."""
+    if isinstance(v, (bool, np.bool_, complex)):
+        return True
+    return isinstance(v, (list, tuple)) and any(_holds_bool_or_complex(x) for x in v)
+
+
 def make_gait(amplitude, phase, frequency) -> Gait:
     """Build and check a concrete gait (numpy float arrays).
 
@@ -51,9 +58,13 @@ def make_gait(amplitude, phase, frequency) -> Gait:
     arrays = {}
     for name, v in (("amplitude", amplitude), ("phase", phase), ("frequency", frequency)):
         try:
+            kind = np.asarray(v).dtype.kind
+            # complex and boolean values would be cast silently (the imaginary part dropped, True = 1 V)
+            if kind in "cbSUV" or _holds_bool_or_complex(v):
+                raise TypeError
             arrays[name] = np.asarray(v, dtype=float)
         except (TypeError, ValueError):
-            raise ValueError(f"gait {name} must be numbers, got {v!r}") from None
+            raise ValueError(f"gait {name} must be real numbers, got {v!r}") from None
     amplitude, phase, frequency = (np.atleast_1d(arrays["amplitude"]), np.atleast_1d(arrays["phase"]),
                                    arrays["frequency"])
     noa = amplitude.shape[-1]
@@ -133,6 +144,24 @@ def travelling_wave_gait(noa: int, amplitude: float = 3.0, frequency: float = 2.
         raise ValueError(f"noa must be an integer >= 1, got {noa!r}")
     phase = -waves_per_segment * np.arange(noa)
     return make_gait(np.full(noa, amplitude), phase % 1.0, frequency)
+
+
+def stack_gaits(gaits) -> Gait:
+    """One batched :class:`Gait` (leading axis B) from a sequence of B one-swimmer gaits of one NoA:
+    what :func:`~mubot_jax.physics.rollout.batch_rewards` takes.  ``ValueError`` for an empty
+    sequence, an entry that is not a one-swimmer Gait, or mixed NoA."""
+    gaits = list(gaits)
+    if not gaits:
+        raise ValueError("stack_gaits needs at least one gait")
+    for i, g in enumerate(gaits):
+        if not isinstance(g, Gait) or np.ndim(g.frequency) != 0:
+            raise ValueError(f"stack_gaits takes one-swimmer Gaits (make_gait of (NoA,) arrays); entry {i} is "
+                             f"{type(g).__name__ if not isinstance(g, Gait) else 'a batch'}")
+    noas = sorted({int(np.shape(g.amplitude)[-1]) for g in gaits})
+    if len(noas) != 1:
+        raise ValueError(f"gaits to stack must share NoA, got NoA {noas}")
+    return make_gait(np.stack([np.asarray(g.amplitude) for g in gaits]), np.stack([np.asarray(g.phase) for g in gaits]),
+                     np.stack([np.asarray(g.frequency) for g in gaits]))
 
 
 def gait_to_dict(gait: Gait) -> dict:

@@ -25,7 +25,7 @@ import numpy as np
 from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel
 from .gait import Gait
 from .model import Model
-from .rollout import SimOptions, check_batch, split_over_devices
+from .rollout import SimOptions, check_batch, check_drive, check_swimmer, split_over_devices
 
 
 def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
@@ -52,7 +52,10 @@ def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOp
       ``.amplitude`` per V, ``.phase`` per cycle — entry 0 is 0, Ψ_1 is ignored — ``.frequency``
       per Hz) has a leading axis B.  NaN marks a rollout that diverged.
     """
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
     batch = check_batch(model, gaits)
+    check_drive(gaits, options)
     model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
     # state passed as the gradient rule of rollout.reward passes it (positionally), so that a
     # user's jax.grad of the reward reuses this compilation (jit keys on how arguments are passed).
@@ -71,6 +74,7 @@ def reward_and_grad(model: Model, gait: Gait, options: SimOptions = SimOptions()
     (per Hz).  The same numbers as ``jax.value_and_grad`` of :func:`mubot_jax.physics.rollout.reward`
     (whose gradient rule runs this kernel), which composes with user code and transforms.
     """
+    check_swimmer(model, gait, options)
     gaits = jax.tree_util.tree_map(lambda x: jnp.asarray(x)[None], gait)
     v, gm, gg = batch_reward_and_grad(model, gaits, options, reverse=reverse)
     first = lambda t: jax.tree_util.tree_map(lambda x: x[0], t)  # noqa: E731

@@ -184,6 +184,49 @@ def validate(model: Model) -> Model:
     return model
 
 
+def model_to_dict(model: Model) -> dict:
+    """Every field of one swimmer's model, as JSON numbers and strings: what a results file records
+    so that :func:`model_from_dict` rebuilds exactly this robot (co-designed fields included).
+    ``ValueError`` for a batch of models (a leaf that is not a scalar)."""
+    record = {}
+    for field in dataclasses.fields(model):
+        value = getattr(model, field.name)
+        if field.metadata.get("static"):
+            record[field.name] = value if isinstance(value, str) else int(value)
+            continue
+        arr = np.asarray(value, dtype=np.float64)
+        if arr.shape != ():
+            raise ValueError(f"model_to_dict records one swimmer; {field.name} has shape {arr.shape}")
+        record[field.name] = float(arr)
+    return record
+
+
+def model_from_dict(record: dict) -> Model:
+    """The :class:`Model` of :func:`model_to_dict`'s record, validated; ``ValueError`` naming an
+    unknown field or a value that is not a number (a missing field takes the dataclass default)."""
+    if not isinstance(record, dict):
+        raise ValueError(f"a model record is a JSON object of Model fields, got {type(record).__name__}")
+    fields = {f.name: f for f in dataclasses.fields(Model)}
+    unknown = sorted(set(record) - set(fields))
+    if unknown:
+        raise ValueError(f"a model record has unknown field(s): {', '.join(unknown)}")
+    values = {}
+    for name, value in record.items():
+        if name == "pressure_planes":
+            values[name] = value  # validate() names the choices
+        elif fields[name].metadata.get("static"):
+            if isinstance(value, bool) or not isinstance(value, int):
+                raise ValueError(f"model field {name} must be an integer, got {value!r}")
+            values[name] = value
+        else:
+            if isinstance(value, bool) or not isinstance(value, (int, float)):
+                raise ValueError(f"model field {name} must be a number, got {value!r}")
+            values[name] = float(value)
+    if "noa" not in values:
+        raise ValueError("a model record needs noa")
+    return validate(Model(**values))
+
+
 def pressure_plane_weights(pressure_planes: str, n_links: int) -> tuple[tuple[float, ...], tuple[float, ...]]:
     """Weights (anterior, posterior) of Eq. 5's pressure on each link's two AMV planes, 0 or 1.
 

@@ -31,6 +31,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from ..checks import check_resolution
 from ..xla import jit
 from . import dynamics
 from .adjoint import BatchedAdjoint, as_float, batched_gradient_kernel, store_chunking
@@ -131,9 +132,10 @@ def _reward(model: Model, gait: Gait, options: SimOptions, state: State | None =
     return objective.value(forward_speed(com0, com1, hc, hs, options.window), pw / options.n_window)
 
 
-def check_swimmer(model, gait, options) -> None:
+def check_swimmer(model, gait, options, drive: bool = True) -> None:
     """The single-swimmer API's edge check (shapes are static: free inside ``jit`` and ``vmap``,
-    where they are the per-swimmer shapes): ``ValueError`` naming what does not fit."""
+    where they are the per-swimmer shapes): ``ValueError`` naming what does not fit; with
+    ``drive``, also a concrete frequency that ``options.dt`` does not resolve (:func:`check_drive`)."""
     if not isinstance(model, Model):
         raise ValueError(f"model must be a mubot_jax Model (make_model), got {type(model).__name__}")
     if not isinstance(gait, Gait):
@@ -145,6 +147,31 @@ def check_swimmer(model, gait, options) -> None:
         raise ValueError(f"one swimmer needs a gait for its NoA={model.noa} actuators: amplitude and phase of shape "
                          f"({model.noa},) and a scalar frequency, got {shapes[0]}, {shapes[1]}, {shapes[2]} (a batch "
                          "of gaits goes to batch_rewards, or vmap this function)")
+    if drive:
+        check_drive(gait, options)
+
+
+def check_state(model, state) -> None:
+    """``ValueError`` unless ``state`` is None or a :class:`State` of this model's NoA+4 coordinates
+    (a state of another robot would otherwise run with its coordinates read as this one's)."""
+    if state is None:
+        return
+    if not isinstance(state, State):
+        raise ValueError(f"state must be a mubot_jax State (rest_state(model)) or None, got {type(state).__name__}")
+    n = model.noa + 4
+    if np.shape(state.q) != (n,) or np.shape(state.qd) != (n,):
+        raise ValueError(f"state must hold q and qd of shape ({n},) for the model's NoA={model.noa} "
+                         f"(rest_state(model)), got {np.shape(state.q)} and {np.shape(state.qd)}")
+
+
+def check_drive(gaits: Gait, options) -> None:
+    """``ValueError`` when a concrete gait's frequency is not resolved by ``options.dt`` (fewer than
+    :data:`~mubot_jax.checks.MIN_STEPS_PER_CYCLE` steps per cycle: the swim would return a number
+    for a drive the integrator cannot follow).  Traced frequencies (inside jit) are not checked."""
+    f = gaits.frequency
+    if isinstance(f, jax.core.Tracer) or np.size(f) == 0:
+        return
+    check_resolution(float(np.max(np.asarray(f))), options.dt, "gait frequency")
 
 
 simulate_kernel = jit(_simulate, static_argnames=("options",))
@@ -179,6 +206,7 @@ def simulate(model: Model, gait: Gait, options: SimOptions = SimOptions(), state
     compiles without them — on the CPU, 590 s instead of 21 s for a 0.2 s swim at NoA 1.
     """
     check_swimmer(model, gait, options)
+    check_state(model, state)
     return simulate_kernel(model, gait, options, state)
 
 
@@ -228,12 +256,18 @@ def reward(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: 
     ``compiler_options=mubot_jax.xla.compiler_options()`` (or use ``mubot_jax.jit``).
     """
     check_swimmer(model, gait, options)
+    check_state(model, state)
     return _differentiable_reward(options, as_float(model), as_float(gait), as_float(state))
 
 
 def check_batch(model: Model, gaits: Gait) -> int:
     """The batched API's edge check: amplitude and phase (B, NoA), frequency (B,), and every model
     leaf a scalar or of length B.  Returns B; ``ValueError`` naming what does not fit."""
+    if not isinstance(model, Model):
+        raise ValueError(f"model must be a mubot_jax Model (make_model, stack_models), got {type(model).__name__}")
+    if not isinstance(gaits, Gait):
+        raise ValueError(f"gaits must be one mubot_jax Gait with a leading batch axis, got {type(gaits).__name__} "
+                         "(a list of gaits: stack_gaits(gaits); or make_gait of (B, NoA) arrays)")
     try:
         chex.assert_rank(gaits.frequency, 1)
         batch = int(np.shape(gaits.frequency)[0])
@@ -312,6 +346,7 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     if not isinstance(options, SimOptions):
         raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
     batch = check_batch(model, gaits)
+    check_drive(gaits, options)
     model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
     return _batch_call(options, model, gaits)[:batch]
 

@@ -226,7 +226,10 @@ def summary_markdown(records, grid, settings) -> str:
     from ..study.explore import best_point
 
     protocol = settings.protocol
-    lines = ["# Explore study", "", "Grid: " + "; ".join(f"{n} = {', '.join(str(v) for v in vals)}" for n, vals in grid),
+    def value(v):  # 4 significant digits: a grid from linspace reads 0.05333, not 0.05333333333333333
+        return f"{v:.4g}" if isinstance(v, float) else str(v)
+
+    lines = ["# Explore study", "", "Grid: " + "; ".join(f"{n} = {', '.join(value(v) for v in vals)}" for n, vals in grid),
              f"Protocol: {protocol.repeats} repeats × {protocol.updates} EPHE updates × {protocol.rollouts} rollouts, "
              f"{protocol.duration:g} s swims, reward over the last {protocol.window:g} s.", ""]
     try:
