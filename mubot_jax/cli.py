@@ -159,11 +159,11 @@ def main(argv=None) -> int:
     cache = args.compile_cache
     if cache is not None and str(cache).strip().lower() not in ("off", "none", "0", ""):
         # a folder typed on the command line that cannot hold the cache is refused, not silently dropped
+        from .io import probe_writable
+
         try:
             Path(cache).expanduser().mkdir(parents=True, exist_ok=True)
-            probe = Path(cache).expanduser() / f".mubot-jax-probe-{os.getpid()}"
-            probe.write_bytes(b"")
-            probe.unlink()
+            probe_writable(Path(cache).expanduser())
         except OSError as exc:
             print(f"mubot-jax {args.command}: error: --compile-cache {cache!r} cannot be used as the compile cache "
                   f"({exc.strerror or exc}); give a writable folder, or 'off'", file=sys.stderr)

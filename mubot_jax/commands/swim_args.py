@@ -118,24 +118,11 @@ def build_model(args):
     return model, labels
 
 
-def load_gait_file(path: str, noa: int):
-    """The gait of a gait file (:mod:`.swimmer_file`), checked to have ``noa`` actuators; one-line
-    errors naming the file."""
-    from .swimmer_file import load_swimmer_file
-
-    gait = load_swimmer_file(path).gait
-    if gait.noa != noa:
-        raise UsageError(f"--gait {path!r} holds a gait for NoA={gait.noa}, but the model has NoA={noa} "
-                         f"(the file's model: --noa {gait.noa})")
-    return gait
-
-
 def build_gait(args, noa: int):
-    """Namespace (of :func:`add_gait_args`) → a checked gait for NoA actuators."""
+    """Namespace (of :func:`add_gait_args`, without ``--gait``: :func:`build` reads a gait file) → a
+    checked hand-made gait for NoA actuators."""
     from ..physics.gait import make_gait
 
-    if getattr(args, "gait", None) is not None:
-        return load_gait_file(args.gait, noa)
     amplitude = parse_floats(args.amplitude, "--amplitude")
     if len(amplitude) == 1:
         amplitude = amplitude * noa

@@ -62,7 +62,7 @@ def _gait(record, path: str):
     if not isinstance(record, dict):
         raise UsageError(f"--gait {path!r} holds no gait record (amplitude_V, phase_cycles, frequency_Hz)")
     try:
-        return gait_from_dict({k: record[k] for k in ("amplitude_V", "phase_cycles", "frequency_Hz") if k in record})
+        return gait_from_dict(record)
     except (ValueError, TypeError) as exc:
         raise UsageError(f"--gait {path!r}: {exc}") from None
 
