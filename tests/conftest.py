@@ -35,12 +35,15 @@ def pytest_sessionfinish(session):
         shutil.rmtree(CACHE_DIR, ignore_errors=True)
 
 
-#: the test files that take longest (minutes each on two cores, mostly compiling), started first so
+#: the test files that take longest (minutes each on two cores, mostly compiling), longest first, so
 #: that the two workers' last files are short ones; every other file follows in its usual order.
-#: Only the order changes: each file still runs whole on one worker (``--dist loadfile``).
-LONGEST_FIRST = ("test_transforms.py", "test_notebooks_gradient.py", "test_efficiency.py", "test_gradients.py",
-                 "test_notebooks.py", "test_reliability.py", "test_physics.py", "test_sharding.py", "test_cli.py",
-                 "test_codesign.py", "test_compile_once.py")
+#: Only the order changes: each file still runs whole on one worker (``--dist loadfile``), and xdist
+#: keeps this order only with ``--no-loadscope-reorder`` (pyproject.toml; its default sorts the
+#: files by their number of tests, which put the long notebook files last).
+LONGEST_FIRST = ("test_transforms.py", "test_notebooks_gradient.py", "test_efficiency.py", "test_notebooks.py",
+                 "test_gradients.py", "test_physics.py", "test_reliability.py", "test_sharding.py", "test_cli.py",
+                 "test_refine.py", "test_codesign.py", "test_compile_once.py", "test_sweep.py", "test_explore.py",
+                 "test_compiled_step.py")
 
 
 def pytest_collection_modifyitems(config, items):

@@ -74,15 +74,17 @@ def test_grad_of_reward_matches_a_central_difference(reference):
 
 def test_grad_of_reward_runs_in_jit_and_grad_inside_jit(reference):
     _, _, grad_gait = reference
-    _close(mj.jit(jax.grad(_reward_of_amplitude))(GAIT.amplitude), grad_gait.amplitude)
 
     def inside(e):  # grad taken inside the user's jitted function, with more code around it
         v, g = jax.value_and_grad(_reward_of_amplitude)(e)
         return v, 2.0 * g
 
-    v, g2 = jax.jit(inside, compiler_options=xla.compiler_options())(GAIT.amplitude)
-    _close(v, reference[0], rtol=1e-12)
-    _close(g2, 2.0 * grad_gait.amplitude)
+    # mubot_jax.jit and a user's jax.jit given the package's options are the same program: the
+    # second call loads the first one's executable from the test run's compilation cache
+    for jitted in (mj.jit(inside), jax.jit(inside, compiler_options=xla.compiler_options())):
+        v, g2 = jitted(GAIT.amplitude)
+        _close(v, reference[0], rtol=1e-12)
+        _close(g2, 2.0 * grad_gait.amplitude)
 
 
 def test_vmap_of_reward_and_of_its_grad():

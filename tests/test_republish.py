@@ -1,0 +1,88 @@
+"""The republish rule's verdicts (benchmarks/republish_check.py): the float32 error may grow to
+1.5× the old code's or to 1e-4, no gait may stop being finite, and the change of the sweep's best
+speeds must stay within EPHE's own seed-to-seed spread (median and 90th percentile)."""
+
+from __future__ import annotations
+
+import importlib.util
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+_PATH = Path(__file__).resolve().parents[1] / "benchmarks" / "republish_check.py"
+_spec = importlib.util.spec_from_file_location("republish_check", _PATH)
+rc = importlib.util.module_from_spec(_spec)
+_spec.loader.exec_module(rc)
+
+
+def _group(r64, err):
+    """float32 and float64 rewards whose relative errors are ``err`` (speeds above the floor)."""
+    r64 = np.asarray(r64, float)
+    return {"f32": list(r64 * (1 + np.asarray(err, float))), "f64": list(r64)}
+
+
+def test_relative_error_uses_the_speed_floor_and_marks_non_finite_rewards():
+    err = rc.relative_errors([0.1 + 1e-6, 1e-6, np.nan], [0.1, 0.0, 0.1])
+    np.testing.assert_allclose(err[:2], [1e-5, 1e-6 / rc.SPEED_FLOOR])
+    assert np.isnan(err[2])
+
+
+def test_physics_allows_growth_to_one_and_a_half_times_the_old_error_or_to_1e_4():
+    r64 = [0.05, 0.1, 0.2]
+    old = {"g": _group(r64, [1e-3, 2e-3, 4e-3])}
+    assert rc.physics_verdict(old, {"g": _group(r64, [1e-3, 2e-3, 5.9e-3])})[0]["ok"]  # 1.475× the old worst
+    row = rc.physics_verdict(old, {"g": _group(r64, [1e-3, 2e-3, 6.1e-3])})[0]
+    assert not row["ok"] and row["bound"] == pytest.approx(6e-3)
+    tiny = {"g": _group(r64, [1e-7, 1e-7, 1e-7])}  # far below the absolute tolerance: 10x is fine
+    assert rc.physics_verdict(tiny, {"g": _group(r64, [1e-6, 1e-6, 9e-5])})[0]["ok"]
+    assert not rc.physics_verdict(tiny, {"g": _group(r64, [1e-6, 1e-6, 1.1e-4])})[0]["ok"]
+
+
+def test_physics_fails_a_gait_that_stops_being_finite():
+    old = {"g": {"f32": [0.1, 0.2], "f64": [0.1, 0.2]}}
+    row = rc.physics_verdict(old, {"g": {"f32": [0.1, np.nan], "f64": [0.1, 0.2]}})[0]
+    assert row["lost_finite"] == 1 and not row["ok"]
+    # a gait that already diverged in the old code is not held against the new one
+    both = {"g": {"f32": [0.1, np.nan], "f64": [0.1, np.nan]}}
+    assert rc.physics_verdict(both, both)[0]["ok"]
+
+
+def test_study_compares_the_change_with_the_seed_spread():
+    old0 = {f"c{i}": 10.0 + i for i in range(10)}
+    old1 = {c: v + (0.5 if i % 2 else -0.3) for i, (c, v) in enumerate(old0.items())}  # spread 0.3–0.5
+    same = rc.study_verdict(old0, old1, dict(old0))
+    assert same["ok"] and same["change_median"] == 0.0 and same["spread_median"] == pytest.approx(0.4)
+    within = {c: v + 0.2 for c, v in old0.items()}
+    assert rc.study_verdict(old0, old1, within)["ok"]
+    one_far = dict(within, c3=old0["c3"] + 5.0)  # one case: moves the 90th percentile beyond the spread's
+    assert not rc.study_verdict(old0, old1, one_far)["ok"]
+    assert not rc.study_verdict(old0, old1, {c: v + 0.45 for c, v in old0.items()})["ok"]  # median too large
+    assert not rc.study_verdict(old0, old1, dict(old0, c0=float("nan")))["ok"]
+    with pytest.raises(ValueError, match="c9"):
+        rc.study_verdict(old0, old1, {c: v for c, v in old0.items() if c != "c9"})
+
+
+def test_scorecard_changes_name_each_changed_part():
+    def card(grade):
+        return {"claims": {"C1": {"parts": [{"part": "level", "grade": "fail"}, {"part": "constancy", "grade": grade}]}}}
+
+    assert rc.scorecard_changes(card("near"), card("near")) == []
+    assert rc.scorecard_changes(card("near"), card("pass")) == ["C1/constancy: near → pass"]
+
+
+def test_best_speeds_take_each_cases_best_finite_repeat(tmp_path):
+    csv = tmp_path / "results.csv"
+    csv.write_text("noa,stiffness,hm,repeat,speed_cm_s\n2,H,HM-1,0,3.9\n2,H,HM-1,1,4.1\n2,H,HM-1,2,\n"
+                   "4,L,HM-4,0,\n")
+    best = rc.best_speeds(csv)
+    assert best["2/H/HM-1"] == 4.1 and np.isnan(best["4/L/HM-4"])
+
+
+def test_the_command_refuses_bad_input_before_any_work(tmp_path, capsys):
+    for argv, words in ((["HEAD", "--sweep-args=--seed 3"], "--seed"), (["HEAD", "--gaits", "1"], "--gaits"),
+                        (["no-such-revision-xyz", "--work", str(tmp_path)], "not a revision")):
+        with pytest.raises(SystemExit) as exc:
+            rc.main(argv)
+        assert exc.value.code == 2 and words in capsys.readouterr().err
+    assert not any(tmp_path.iterdir())  # nothing written
