@@ -45,6 +45,12 @@ DEFAULT_BUDGET_PENALTY = 1.0
 #: is best standing still and the front has collapsed long before
 MAX_POWER_WEIGHT = 10.0
 STANDARD_GRAVITY = 9.80665  #: g, m/s² (cost of transport, docs/model.md §8)
+#: ν of water at 20 °C, m²/s: the Reynolds number of the analyses (the model's forces do not use it:
+#: Eq. 7's C_f and C_d are constants)
+WATER_KINEMATIC_VISCOSITY = 1.0e-6
+#: the Strouhal band of cruising fish, cetaceans and efficient robotic swimmers (Taylor, Nudds &
+#: Thomas 2003, Nature 425:707), which the analyses report beside each optimum's St
+STROUHAL_BAND = (0.2, 0.4)
 #: the Pareto front of one case (study.pareto): power weights w, (m/s)/W, and a small EPHE budget
 #: per weight (all weights search together, one batched call per update)
 PARETO_WEIGHTS = (0.0, 0.01, 0.02, 0.05, 0.1, 0.2)

@@ -83,7 +83,8 @@ def test_window_is_half_open():
 def test_window_mean_thrusts_of_a_steady_swim_sum_to_zero():
     """Body momentum is periodic in a steady swim, so the window-mean fluid forces along the swimming
     direction (all mechanisms, all links) sum to ≈ 0 — the balance Figs. 6–7 decompose.  Sign
-    errors in any mechanism's projection would leave a residual of that mechanism's size."""
+    errors in any mechanism's projection would leave a residual of that mechanism's size.  The same
+    swim's Strouhal and Reynolds numbers are checked against their definitions."""
     model = mj.make_model(2, "H", "HM-4")
     gait = mj.make_gait([2.5, 2.5], [0.0, 0.75], 2.0)
     opts = mj.SimOptions(dt=4e-3, duration=5.0, window=2.0)
@@ -100,3 +101,20 @@ def test_window_mean_thrusts_of_a_steady_swim_sum_to_zero():
     # U/(lf) uses the reward when given
     b = analysis.analyze(model, gait, opts, reward=0.05)
     assert b["U_over_lf"] == pytest.approx(0.05 / (float(model.segment_length) * 2.0))
+    # the fin tip's peak-to-peak excursion about the path is about twice its fundamental's amplitude
+    # about the centre of mass (they differ by the body's lateral recoil and the harmonics); St and
+    # Re follow from it, the frequency, the speed and the body length, with the reward when given
+    tip = a["fin_tip_excursion_m"]
+    assert 0.75 < tip / (2 * a["midline_amplitude_m"][-1]) < 1.25, (tip, a["midline_amplitude_m"][-1])
+    body = float(model.body_length)
+    assert a["strouhal"] == pytest.approx(2.0 * tip / a["speed_sim_m_s"], rel=1e-12)
+    assert a["reynolds"] == pytest.approx(a["speed_sim_m_s"] * body / 1e-6, rel=1e-12)
+    assert b["strouhal"] == pytest.approx(2.0 * tip / 0.05, rel=1e-12) and b["fin_tip_excursion_m"] == tip
+
+
+def test_strouhal_and_reynolds_numbers_in_closed_form():
+    n = analysis.swimming_numbers(0.05, 2.0, 0.02, 0.25)
+    assert n["strouhal"] == pytest.approx(0.8) and n["reynolds"] == pytest.approx(12500.0)
+    assert analysis.swimming_numbers(0.05, 2.0, 0.02, 0.25, viscosity=2e-6)["reynolds"] == pytest.approx(6250.0)
+    for still in (0.0, -0.01, float("nan")):  # a swimmer that does not advance has neither
+        assert all(np.isnan(v) for v in analysis.swimming_numbers(still, 2.0, 0.02, 0.25).values())

@@ -239,11 +239,32 @@ def test_line_figure_marks_the_papers_samples():
 QUICK_FLAT = Path(__file__).parent / "data" / "explore_quick_flat_settings"
 
 
-def test_a_folder_written_with_flat_settings_is_served_as_finished(tmp_path):
+def _keeps(new, old, where=""):
+    """Every field of ``old`` is in ``new`` with its value (new may have more): floats to 1e-12
+    relative (the host-side analysis may differ by an ulp from CPU to CPU; a float32 result that
+    changed at all would differ by ~1e-7), everything else exactly."""
+    if isinstance(old, dict):
+        assert isinstance(new, dict), where
+        for k, v in old.items():
+            assert k in new, f"{where}/{k} missing"
+            _keeps(new[k], v, f"{where}/{k}")
+    elif isinstance(old, list):
+        assert isinstance(new, list) and len(new) == len(old), where
+        for i, (a, b) in enumerate(zip(new, old)):
+            _keeps(a, b, f"{where}[{i}]")
+    elif isinstance(old, float):
+        assert isinstance(new, float) and math.isclose(new, old, rel_tol=1e-12, abs_tol=1e-300), f"{where}: {new} != {old}"
+    else:
+        assert new == old and type(new) is type(old), f"{where}: {new!r} != {old!r}"
+
+
+def test_a_folder_written_with_flat_settings_is_reanalysed_once_then_served_as_finished(tmp_path):
     """tests/data/explore_quick_flat_settings is ``explore --quick``'s folder (float32, as the CLI
-    runs) as the code wrote it before the settings held a SearchProtocol and a ModelOptions: the
-    same command now records the same flat settings.json (same hash), so the folder is recognised
-    as finished by this analysis version and served without a rollout, its records unchanged."""
+    runs) as the code wrote it before the settings held a SearchProtocol and a ModelOptions, and
+    before the analysis had the Strouhal and Reynolds numbers (analysis version 2): the same command
+    now records the same flat settings.json (same hash), so the folder is accepted and, its analysis
+    being older, re-analysed once without a rollout: every record keeps every old field's value and
+    gains the new ones, results.csv keeps every old column's text.  A second run serves it as finished."""
     import os
     import shutil
 
@@ -251,10 +272,30 @@ def test_a_folder_written_with_flat_settings_is_served_as_finished(tmp_path):
     shutil.copytree(QUICK_FLAT, out)
     before = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
-    run = subprocess.run([sys.executable, "-m", "mubot_jax.cli", "explore", "--quick", "--no-progress",
-                          "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
-    assert run.returncode == 0, run.stderr
-    assert "explore study already finished" in run.stderr and "rollouts in" not in run.stderr
+
+    def explore():
+        run = subprocess.run([sys.executable, "-m", "mubot_jax.cli", "explore", "--quick", "--no-progress",
+                              "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
+        assert run.returncode == 0, run.stderr
+        return run.stderr
+
+    log = explore()
+    assert "no updates left to run (finished earlier; re-analysed)" in log and "rollouts in" not in log
+    assert (out / "settings.json").read_bytes() == before[Path("settings.json")]
+    for rel in (k for k in before if k.parts[0] == "points"):
+        new, old = json.loads((out / rel).read_text()), json.loads(before[rel])
+        _keeps(new, old, str(rel))
+        assert all(math.isfinite(r["analysis"]["strouhal"]) for r in new["repeats"] if r["final_speed_cm_s"] > 0)
+    with open(out / "results.csv", newline="") as fh:
+        rows = list(csv.DictReader(fh))
+    old_rows = list(csv.DictReader(before[Path("results.csv")].decode().splitlines()))
+    assert len(rows) == len(old_rows) and {"strouhal", "reynolds", "fin_tip_excursion_cm"} <= set(rows[0])
+    assert all(r[k] == o[k] for r, o in zip(rows, old_rows) for k in o)
+    assert "| St | Re |" in (out / "summary.md").read_text()
+
+    analysed = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
+    log = explore()
+    assert "explore study already finished" in log and "rollouts in" not in log
     after = {p.relative_to(out): p.read_bytes() for p in out.rglob("*") if p.is_file()}
-    assert {k: v for k, v in after.items() if k in before} == before  # the figures and summary.md are new
-    assert sorted(str(k) for k in set(after) - set(before)) == ["figures/explore_lines.png", "summary.md"]
+    assert {k: v for k, v in after.items() if k.suffix in (".json", ".csv", ".npz")} == \
+        {k: v for k, v in analysed.items() if k.suffix in (".json", ".csv", ".npz")}

@@ -14,9 +14,10 @@ import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
 from ..io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figure
+from ..defaults import STROUHAL_BAND, WATER_KINEMATIC_VISCOSITY
 from ..study.cases import HM_ORDER, PAPER, STIFFNESS_ORDER
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
-from ..presentation.style import format_number, new_figure
+from ..presentation.style import format_number, format_whole, new_figure
 from ..presentation.sweep_figures import FIGURES, best_efficiency, value_or_nan
 from ..study.sweep import read_case
 
@@ -25,6 +26,8 @@ SCORECARD_HEADING = "## Claims scorecard"
 #: The heading of the efficiency section, after the scorecard (so the sections above the
 #: scorecard read as they did before either existed).
 EFFICIENCY_HEADING = "## Efficiency of the best gaits"
+#: The heading of the Strouhal and Reynolds numbers, the last section of summary.md.
+SWIMMING_NUMBERS_HEADING = "## Strouhal and Reynolds numbers of the best gaits"
 
 
 def load_cases(out) -> list:
@@ -62,6 +65,35 @@ def efficiency_markdown(cases) -> list[str]:
                      f"{format_number(e['energy_per_metre_J_m'])} | {format_number(e['cost_of_transport'])} | "
                      f"{format_number(e['thrust_power_W'] * 1e6)} | {format_number(e['mechanical_efficiency'])} | "
                      f"{format_number(e['propulsive_efficiency'])} |")
+    return lines + [""]
+
+
+def swimming_numbers_markdown(cases) -> list[str]:
+    """The Strouhal and Reynolds section of summary.md: St and Re of each case's best gait beside the
+    band real swimmers cruise in (mubot_jax.study.analysis)."""
+    lines = [SWIMMING_NUMBERS_HEADING, ""]
+    S = [c["summary"] for c in cases]
+    st = np.array([value_or_nan(s.get("strouhal")) for s in S])
+    if not np.any(np.isfinite(st)):
+        return lines + ["Not recorded: these case records predate the Strouhal and Reynolds numbers (rerun the "
+                        "sweep command on this folder to re-analyse it; no EPHE update is rerun).", ""]
+    lo, hi = STROUHAL_BAND
+    ok = st[np.isfinite(st)]
+    inside = int(np.sum((ok >= lo) & (ok <= hi)))
+    re = np.array([value_or_nan(s.get("reynolds")) for s in S])
+    lines += [f"St = f·A/U with A the caudal fin tip's peak-to-peak lateral excursion about the swimming path, and "
+              f"Re = U·L/ν with L the body length and ν = {WATER_KINEMATIC_VISCOSITY:g} m²/s (water at 20 °C); U is the "
+              f"paper's reward of the best repeat's gait. Cruising fish, cetaceans and efficient robotic swimmers "
+              f"swim at St ≈ {lo:g}–{hi:g} (Taylor, Nudds & Thomas 2003, Nature 425:707). Here St is "
+              f"{format_number(float(np.min(ok)))}–{format_number(float(np.max(ok)))} (median "
+              f"{format_number(float(np.median(ok)))}); {inside} of {ok.size} cases are in that band. Re is "
+              f"{format_whole(np.nanmin(re))}–{format_whole(np.nanmax(re))}.", "",
+              "| NoA | K̂b | HM | f Hz | A cm | U cm/s | St | Re |", "| " + " | ".join(["---"] * 8) + " |"]
+    for c, s in zip(cases, S):
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | "
+                     f"{format_number(s['frequency_Hz'])} | {format_number(value_or_nan(s.get('fin_tip_excursion_m')) * 100)} | "
+                     f"{format_number(s['speed_cm_s'])} | {format_number(value_or_nan(s.get('strouhal')))} | "
+                     f"{format_whole(s.get('reynolds'))} |")
     return lines + [""]
 
 
@@ -183,6 +215,7 @@ def summary_markdown(out, cases, card=None) -> str:
               "docs/scorecard.md (also in `scorecard.json` and `figures/scorecard.png`).", ""]
     lines += markdown_table(card) + [""]
     lines += efficiency_markdown(cases)
+    lines += swimming_numbers_markdown(cases)
     return "\n".join(lines)
 
 

@@ -24,7 +24,8 @@ import numpy as np
 
 from ..study.grid import PARAMETERS, STIFFNESS_LABELS_NMM
 from ..io import ensure_folder, save_figure
-from .style import HM_COLOURS, MECHANISM_COLOURS, format_number, mechanism_label, new_figure
+from ..defaults import STROUHAL_BAND
+from .style import HM_COLOURS, MECHANISM_COLOURS, format_number, format_whole, mechanism_label, new_figure
 
 NOA_COLOURS = ("#1b9e77", "#d95f02", "#7570b3", "#e7298a", "#66a61e", "#e6ab02")
 HM_STYLES = {"HM-1": ":", "HM-2": "-.", "HM-3": "--", "HM-4": "-"}
@@ -239,7 +240,9 @@ def summary_markdown(records, grid, settings) -> str:
     except ValueError:
         lines += ["No point has a valid result.", ""]
     eff = any(r["summary"].get("energy_per_metre_J_m") is not None for r in records)
-    head = "| point | best cm/s | mean ± sd cm/s | BL/s | f, Hz | waves/segment |" + (" J/m | CoT | η_mech |" if eff else "")
+    dimensionless = any(r["summary"].get("strouhal") is not None for r in records)
+    head = ("| point | best cm/s | mean ± sd cm/s | BL/s | f, Hz | waves/segment |" + (" J/m | CoT | η_mech |" if eff else "")
+            + (" St | Re |" if dimensionless else ""))
     lines += [head, "|" + "---|" * (head.count("|") - 1)]
 
     # an em dash for None and for whatever numpy calls not finite (float32 NaN too)
@@ -252,7 +255,14 @@ def summary_markdown(records, grid, settings) -> str:
         if eff:
             row += (f" {f(s.get('energy_per_metre_J_m'))} | {f(s.get('cost_of_transport'))} "
                     f"| {f(s.get('mechanical_efficiency'))} |")
+        if dimensionless:
+            row += f" {f(s.get('strouhal'))} | {format_whole(s.get('reynolds'), missing='—')} |"
         lines.append(row)
+    if dimensionless:
+        lo, hi = STROUHAL_BAND
+        lines += ["", f"St = f·A/U (A: the caudal fin tip's peak-to-peak lateral excursion about the swimming path), "
+                  f"Re = U·L/ν (L: body length; water, ν = 1e-6 m²/s); real swimmers cruise at St ≈ {lo:g}–{hi:g} "
+                  "(Taylor, Nudds & Thomas 2003)."]
     return "\n".join(lines) + "\n"
 
 

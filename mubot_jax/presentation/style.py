@@ -119,3 +119,9 @@ def format_number(x, nd: int = 3, *, missing: str = "–", nonfinite: str = "flo
     else:
         raise ValueError(f"nonfinite must be 'float', 'any' or 'show', got {nonfinite!r}")
     return missing if absent else f"{x:.{nd}g}"
+
+
+def format_whole(x, *, missing: str = "–") -> str:
+    """``x`` rounded to a whole number (a Reynolds number: 9935, not 9.94e+03), or ``missing`` for
+    None and for anything numpy calls not finite."""
+    return missing if x is None or not np.isfinite(x) else f"{float(x):.0f}"

@@ -37,6 +37,14 @@ gait and returns plain-Python numbers (JSON-ready).  Definitions (docs/ephe.md �
   which the thrust of the other mechanisms balances in periodic swimming; ``mechanical_efficiency``
   thrust power / P̄_el (NaN when P̄_el ≤ 0); ``propulsive_efficiency`` thrust power / P̄_act (its
   hydrodynamic factor: η = (P̄_act/P̄_el)·η_prop; NaN when P̄_act ≤ 0).
+* Strouhal and Reynolds numbers, the dimensionless pair by which real swimmers are compared:
+  ``fin_tip_excursion_m`` A, the peak-to-peak lateral excursion of the caudal fin's tip about the
+  swimming path over the window (its displacement normal to u, less the straight line fitted to
+  the centre of mass's lateral coordinate, so the body's recoil counts and a slight misalignment
+  of u does not); ``strouhal`` St = f·A/U and ``reynolds`` Re = U·L/ν with L the body length and ν
+  :data:`~mubot_jax.defaults.WATER_KINEMATIC_VISCOSITY`, U the paper's reward when it is given,
+  else the speed above (both NaN where U ≤ 0 or U is not finite).  Cruising fish, cetaceans and
+  efficient robotic swimmers sit at St ≈ 0.2–0.4 (:data:`~mubot_jax.defaults.STROUHAL_BAND`).
 """
 
 from __future__ import annotations
@@ -45,7 +53,7 @@ import math
 
 import numpy as np
 
-from ..defaults import STANDARD_GRAVITY
+from ..defaults import STANDARD_GRAVITY, WATER_KINEMATIC_VISCOSITY
 from ..physics.diagnostics import MECHANISMS, diagnose, link_geometry
 from ..physics.gait import Gait
 from ..physics.model import Model, link_constants
@@ -172,6 +180,10 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
     tail_torque["spring"] = rms(np.asarray(diag.joint_spring)[win, noa])
     mass = float(sum(float(x) for x in link_constants(model).mass))
     efficiency = efficiency_metrics(diag, win, speed, thrust_total["friction"], mass)
+    # the fin tip's lateral excursion about the swimming path (the last polyline vertex is the tip)
+    path = np.polyval(np.polyfit(tw, com[win] @ n, 1), tw)
+    excursion = float(np.ptp(pts[:, -1] @ n - path))
+    dimensionless = swimming_numbers(speed if reward is None else reward, freq, excursion, float(model.body_length))
 
     return {
         "diverged": False,
@@ -194,7 +206,19 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
         "drag_thrust_per_link_N": thrust_per_link["drag"],
         "tail_torque_rms_Nm": tail_torque,
         **efficiency,
+        "fin_tip_excursion_m": excursion,
+        **dimensionless,
     }
+
+
+def swimming_numbers(speed: float, frequency: float, excursion: float, body_length: float,
+                     viscosity: float = WATER_KINEMATIC_VISCOSITY) -> dict:
+    """``{"strouhal": f·A/U, "reynolds": U·L/ν}`` (module doc) from U (m/s), f (Hz), the fin tip's
+    peak-to-peak excursion A (m), the body length L (m) and ν (m²/s); NaN where U ≤ 0 or U is not
+    finite (a swimmer that does not advance has neither)."""
+    if not (math.isfinite(speed) and speed > 0):
+        return {"strouhal": float("nan"), "reynolds": float("nan")}
+    return {"strouhal": float(frequency * excursion / speed), "reynolds": float(speed * body_length / viscosity)}
 
 
 def efficiency_metrics(diag, win, speed: float, friction_thrust: float, mass: float,

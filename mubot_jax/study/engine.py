@@ -330,6 +330,10 @@ EFFICIENCY_COLUMNS = {"electrical_power_mW": ("electrical_power_W", 1e3),
                       "energy_per_metre_J_m": ("energy_per_metre_J_m", 1.0),
                       "cost_of_transport": ("cost_of_transport", 1.0),
                       "mechanical_efficiency": ("mechanical_efficiency", 1.0)}
+#: the Strouhal and Reynolds numbers of an analysis (mubot_jax.study.analysis) as results.csv
+#: columns: ``{column: (analysis key, factor)}``
+SWIMMING_NUMBER_COLUMNS = {"fin_tip_excursion_cm": ("fin_tip_excursion_m", 1e2), "strouhal": ("strouhal", 1.0),
+                           "reynolds": ("reynolds", 1.0)}
 
 
 # ---- finalisation: each repeat's final gait, exact reward and analysis ---------------------------

@@ -44,7 +44,7 @@ from .settings import ModelOptions, SearchProtocol, split_fields
 FORMAT = "mubot-jax explore 1"
 FINISHED_FILE = engine.FINISHED_FILE
 #: bump when the records or the analysis change, so finished folders are re-analysed once
-ANALYSIS_VERSION = 2  # 2: efficiency
+ANALYSIS_VERSION = 3  # 2: efficiency; 3: Strouhal and Reynolds numbers
 #: stream code of points with a numeric stiffness: 16 + the HM's index (after Table I's 12 codes)
 _CRN_BASE = 16
 #: settings.json's layout (flat, in the order folders have always had it)
@@ -210,6 +210,7 @@ def _point_record(values, point, reps, settings):
         "thrust_total_N": ab.get("thrust_total_N"),
         "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
         **{key: ab.get(key) for key, _ in engine.EFFICIENCY_COLUMNS.values()},
+        **{key: ab.get(key) for key, _ in engine.SWIMMING_NUMBER_COLUMNS.values()},
     }
     return {"point": {"name": point.name, **params}, "summary": summary, "repeats": reps}
 
@@ -237,6 +238,8 @@ def _rows(record, max_noa):
             **{f"thrust_{k}_mN": v * 1e3 for k, v in (a.get("thrust_total_N") or {}).items()},
             **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in engine.EFFICIENCY_COLUMNS.items()},
             "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
+            # added after the first folders: at the end, so the older columns keep their places
+            **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in engine.SWIMMING_NUMBER_COLUMNS.items()},
         })
         rows.append(row)
     return rows

@@ -26,7 +26,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import engine
-from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS
+from .engine import EFFICIENCY_COLUMNS, EFFICIENCY_KEYS, SWIMMING_NUMBER_COLUMNS
 from ..io import DamagedFile, atomic_write_json, read_json, write_csv
 from .cases import (COIL_RESISTANCE, FIN_STIFFNESS_RATIO, HM_ORDER, HYDRO_PRESETS, NOA_ORDER, PAPER_AR, PAPER_CD,
                        PAPER_CF, STIFFNESS_ORDER, case_name, k_hat_nmm, make_model, parse_hm,
@@ -176,6 +176,8 @@ def _finalize_group(settings, out, noa, points):
             "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
             # efficiency of the best repeat's gait (docs/model.md, Efficiency)
             **{k: ab.get(k) for k in EFFICIENCY_KEYS},
+            # the best gait's Strouhal and Reynolds numbers (mubot_jax.study.analysis)
+            **{key: ab.get(key) for key, _ in SWIMMING_NUMBER_COLUMNS.values()},
         }
         ca, cp = HYDRO_PRESETS[h]
         static_joint = static_joint_amplitude_rad(model, settings.protocol.amplitude_max)  # the regime parameter
@@ -214,6 +216,7 @@ def _finalize_group(settings, out, noa, points):
                 "wavelength_midline_cm": (a.get("wavelength_midline_m") or float("nan")) * 100,
                 "static_joint_amplitude_rad": static_joint,
                 **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in EFFICIENCY_COLUMNS.items()},
+                **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in SWIMMING_NUMBER_COLUMNS.items()},
             })
     return records, rows
 
@@ -289,7 +292,8 @@ def read_case(path) -> dict:
 
 FINISHED_FILE = engine.FINISHED_FILE
 #: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change (:class:`~engine.Study`)
-ANALYSIS_VERSION = 4  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency
+ANALYSIS_VERSION = 5  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency;
+#                        5: Strouhal and Reynolds numbers
 
 
 class SweepStudy(engine.Study):
