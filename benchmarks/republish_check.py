@@ -22,8 +22,9 @@ Bit-identical float32 results are not asked of a change; physical and statistica
 Exit status 0 when both checks pass, 1 when one fails, 2 on bad input.  Each side runs in
 subprocesses with its source tree first on ``PYTHONPATH`` (a commit is extracted with ``git
 archive``; the working tree is used as it is), float32 as users run it.  The sweeps are written to
-``--work`` (default ``results/republish/OLD-vs-NEW``): rerunning the command after an interruption
-continues them, as ``mubot-jax sweep`` does, and a finished sweep is not rerun.  Paste the printed
+``--work`` (default ``results/republish/OLD-vs-NEW``, NEW a digest of the sources for the working
+tree, so an edit starts a new check): rerunning the command after an interruption continues them,
+as ``mubot-jax sweep`` does, and a finished sweep is not rerun.  Paste the printed
 report into the commit message and ``CHANGELOG.md``.
 """
 
@@ -31,6 +32,7 @@ from __future__ import annotations
 
 import argparse
 import csv
+import hashlib
 import json
 import os
 import shlex
@@ -121,12 +123,20 @@ def best_speeds(results_csv: Path) -> dict:
     with open(results_csv, newline="") as fh:
         for row in csv.DictReader(fh):
             case = f"{row['noa']}/{row['stiffness']}/{row['hm']}"
-            speed = float(row["speed_cm_s"]) if row["speed_cm_s"] else float("nan")
-            best[case] = max(best.get(case, -np.inf), speed) if np.isfinite(speed) else best.get(case, np.nan)
-    return best
+            speed = float(row["speed_cm_s"]) if row["speed_cm_s"] else -np.inf  # no result
+            best[case] = max(best.get(case, -np.inf), speed if np.isfinite(speed) else -np.inf)
+    return {case: (v if np.isfinite(v) else float("nan")) for case, v in best.items()}
 
 
 # ---- the two sides --------------------------------------------------------------------------------
+
+
+def source_digest(tree: Path) -> str:
+    """A short digest of the package sources of ``tree`` (every ``mubot_jax/**/*.py``)."""
+    h = hashlib.sha256()
+    for f in sorted((tree / "mubot_jax").rglob("*.py")):
+        h.update(str(f.relative_to(tree)).encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:10]
 
 
 def _tree(rev: str | None, into: Path) -> Path:
@@ -253,8 +263,15 @@ def main(argv=None) -> int:
         return run.stdout.strip()
 
     old_name, new_name = rev_name(args.old), rev_name(args.new)
-    work = args.work or ROOT / "results" / "republish" / f"{old_name}-vs-{new_name.replace(' ', '-')}"
+    # the working tree changes between runs: its results are kept under a digest of its sources
+    new_id = new_name if args.new is not None else f"worktree-{source_digest(ROOT)}"
+    identity = {"old": old_name, "new": new_id, "gaits": args.gaits, "sweep_args": sweep_args}
+    work = args.work or ROOT / "results" / "republish" / f"{old_name}-vs-{new_id}"
     work.mkdir(parents=True, exist_ok=True)
+    marker = work / "identity.json"
+    if marker.is_file() and json.loads(marker.read_text()) != identity:
+        ap.error(f"{work} holds another check ({marker.read_text().strip()}); choose another --work")
+    marker.write_text(json.dumps(identity))
     old_tree = _tree(args.old, work / "old_tree")
     new_tree = _tree(args.new, work / "new_tree")
 

@@ -73,8 +73,8 @@ def test_scorecard_changes_name_each_changed_part():
 
 def test_best_speeds_take_each_cases_best_finite_repeat(tmp_path):
     csv = tmp_path / "results.csv"
-    csv.write_text("noa,stiffness,hm,repeat,speed_cm_s\n2,H,HM-1,0,3.9\n2,H,HM-1,1,4.1\n2,H,HM-1,2,\n"
-                   "4,L,HM-4,0,\n")
+    csv.write_text("noa,stiffness,hm,repeat,speed_cm_s\n2,H,HM-1,0,\n2,H,HM-1,1,4.1\n2,H,HM-1,2,3.9\n"
+                   "4,L,HM-4,0,\n4,L,HM-4,1,nan\n")
     best = rc.best_speeds(csv)
     assert best["2/H/HM-1"] == 4.1 and np.isnan(best["4/L/HM-4"])
 
@@ -86,3 +86,20 @@ def test_the_command_refuses_bad_input_before_any_work(tmp_path, capsys):
             rc.main(argv)
         assert exc.value.code == 2 and words in capsys.readouterr().err
     assert not any(tmp_path.iterdir())  # nothing written
+    # a work folder of another check (other revisions, gaits or sweep) is not mixed into this one
+    other = tmp_path / "other"
+    other.mkdir()
+    (other / "identity.json").write_text('{"old": "abc1234", "new": "def5678", "gaits": 64, "sweep_args": []}')
+    with pytest.raises(SystemExit) as exc:
+        rc.main(["HEAD", "--work", str(other)])
+    assert exc.value.code == 2 and "holds another check" in capsys.readouterr().err
+    assert sorted(p.name for p in other.iterdir()) == ["identity.json"]
+
+
+def test_the_working_trees_digest_follows_its_sources(tmp_path):
+    (tmp_path / "mubot_jax").mkdir()
+    (tmp_path / "mubot_jax" / "a.py").write_text("x = 1\n")
+    first = rc.source_digest(tmp_path)
+    assert rc.source_digest(tmp_path) == first
+    (tmp_path / "mubot_jax" / "a.py").write_text("x = 2\n")
+    assert rc.source_digest(tmp_path) != first
