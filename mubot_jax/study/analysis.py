@@ -181,8 +181,11 @@ def analyze(model: Model, gait: Gait, options: SimOptions, reward: float | None 
     mass = float(sum(float(x) for x in link_constants(model).mass))
     efficiency = efficiency_metrics(diag, win, speed, thrust_total["friction"], mass)
     # the fin tip's lateral excursion about the swimming path (the last polyline vertex is the tip)
-    path = np.polyval(np.polyfit(tw, com[win] @ n, 1), tw)
-    excursion = float(np.ptp(pts[:, -1] @ n - path))
+    if tw.size >= 2:
+        path = np.polyval(np.polyfit(tw, com[win] @ n, 1), tw)
+        excursion = float(np.ptp(pts[:, -1] @ n - path))
+    else:  # a window of one stored sample has no excursion
+        excursion = float("nan")
     dimensionless = swimming_numbers(speed if reward is None else reward, freq, excursion, float(model.body_length))
 
     return {
