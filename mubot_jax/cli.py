@@ -137,6 +137,27 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
+#: the global flags that take a value: the word after one is that value, not the command
+_VALUE_FLAGS = ("--compile-cache",)
+_SWITCHES = ("--quiet-compile", "--version", "--help")
+
+
+def command_name(argv) -> str:
+    """The command a command line names (``""`` when none): its first word that is neither a flag
+    nor a global flag's value (``mubot-jax --compile-cache off sweep`` names ``sweep``), with
+    argparse's unambiguous prefixes of the flags (``--compile off``) read as it reads them."""
+    value_next = False
+    for word in argv:
+        if value_next:
+            value_next = False
+        elif word.startswith("-"):
+            value_next = ("=" not in word and len(word) > 2 and any(f.startswith(word) for f in _VALUE_FLAGS)
+                          and not any(f.startswith(word) for f in _SWITCHES))
+        else:
+            return word
+    return ""
+
+
 def _stop_line(command: str, what: str) -> str:
     """The one line printed when a run is interrupted or terminated."""
     return f"mubot-jax{' ' + command if command else ''}: {what} (rerun the same command to continue)"
@@ -217,7 +238,7 @@ def console_main() -> None:
     atomically, so the folder is consistent (an interrupted write leaves only a temp file, cleared on
     the next run), and skipping interpreter teardown avoids tearing down XLA's threads mid-call."""
     argv = sys.argv[1:]
-    name = next((a for a in argv if not a.startswith("-")), "")
+    name = command_name(argv)
     result: dict = {}
 
     def work():

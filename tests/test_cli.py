@@ -249,6 +249,16 @@ def test_output_paths_that_cannot_be_written_get_one_line(tmp_path, capsys):
         ensure_folder(figs / "figures")
 
 
+def test_the_command_name_skips_the_global_flags_and_their_values():
+    from mubot_jax.cli import command_name
+
+    for argv, name in ((["sweep", "--quick"], "sweep"), (["--compile-cache", "off", "sweep"], "sweep"),
+                       (["--compile-cache=off", "explore", "--quick"], "explore"), (["--compile", "/tmp/c", "report", "d"], "report"),
+                       (["--quiet-compile", "simulate"], "simulate"), (["--compile-cache", "off"], ""), ([], "")):
+        assert command_name(argv) == name, argv
+    assert set(build_parser()._subparsers._group_actions[0].choices) >= {"sweep", "explore", "report", "simulate"}
+
+
 @pytest.mark.parametrize("sig,code,word", [("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")])
 def test_a_signal_ends_a_sweep_at_once_with_one_line(tmp_path, sig, code, word):
     """SIGTERM and Ctrl-C (SIGINT) are answered within seconds even mid-compile or mid-update (the
@@ -258,7 +268,9 @@ def test_a_signal_ends_a_sweep_at_once_with_one_line(tmp_path, sig, code, word):
     import time
 
     out = tmp_path / "sig"
-    cmd = [sys.executable, "-m", "mubot_jax.cli", "sweep", "--quick", "--no-progress", "--out", str(out)]
+    # a global flag's value before the command is not taken for the command's name in the line
+    cmd = [sys.executable, "-m", "mubot_jax.cli", "--compile-cache", os.environ["MUBOT_JAX_CACHE_DIR"], "sweep",
+           "--quick", "--no-progress", "--out", str(out)]
     # a shell without job control starts background jobs with SIGINT ignored, and Python keeps an
     # ignored SIGINT ignored: give the child the default disposition, as a terminal's Ctrl-C finds it
     proc = subprocess.Popen(cmd, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
