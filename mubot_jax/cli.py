@@ -137,38 +137,22 @@ def _on_sigterm(signum, frame):
     raise Terminated()
 
 
-#: the global flags that take a value: the word after one is that value, not the command
-_VALUE_FLAGS = ("--compile-cache",)
-_SWITCHES = ("--quiet-compile", "--version", "--help")
-
-
-def command_name(argv) -> str:
-    """The command a command line names (``""`` when none): its first word that is neither a flag
-    nor a global flag's value (``mubot-jax --compile-cache off sweep`` names ``sweep``), with
-    argparse's unambiguous prefixes of the flags (``--compile off``) read as it reads them."""
-    value_next = False
-    for word in argv:
-        if value_next:
-            value_next = False
-        elif word.startswith("-"):
-            value_next = ("=" not in word and len(word) > 2 and any(f.startswith(word) for f in _VALUE_FLAGS)
-                          and not any(f.startswith(word) for f in _SWITCHES))
-        else:
-            return word
-    return ""
-
-
 def _stop_line(command: str, what: str) -> str:
     """The one line printed when a run is interrupted or terminated."""
     return f"mubot-jax{' ' + command if command else ''}: {what} (rerun the same command to continue)"
 
 
-def main(argv=None) -> int:
+def main(argv=None, on_parsed=None) -> int:
+    """Run one command line (default ``sys.argv[1:]``); returns the exit status.  ``on_parsed``, if
+    given, is called with the command's name as soon as argparse has read it (how
+    :func:`console_main` names the command in its stop line)."""
     parser = build_parser()
     if not (sys.argv[1:] if argv is None else argv):  # a bare `mubot-jax`: the commands, not one error line
         parser.print_help(sys.stderr)
         return 2
     args = parser.parse_args(argv)
+    if on_parsed is not None:
+        on_parsed(args.command)
     # a command's checks across its flags (set_defaults(check_args=…)), still before JAX loads
     check = getattr(args, "check_args", None)
     if check is not None:
@@ -238,12 +222,11 @@ def console_main() -> None:
     atomically, so the folder is consistent (an interrupted write leaves only a temp file, cleared on
     the next run), and skipping interpreter teardown avoids tearing down XLA's threads mid-call."""
     argv = sys.argv[1:]
-    name = command_name(argv)
-    result: dict = {}
+    result: dict = {"command": ""}  # the command's name once argparse has read it
 
     def work():
         try:
-            result["code"] = main(argv)
+            result["code"] = main(argv, on_parsed=lambda name: result.__setitem__("command", name))
         except SystemExit as exc:  # argparse's exits (usage errors, --help, --version)
             result["code"] = exc.code if isinstance(exc.code, int) else (0 if exc.code is None else 2)
         except BaseException as exc:  # noqa: BLE001 - re-raised on the main thread
@@ -257,7 +240,7 @@ def console_main() -> None:
             worker.join(0.1)
     except (KeyboardInterrupt, Terminated) as exc:
         code, what = (143, "terminated") if isinstance(exc, Terminated) else (130, "interrupted")
-        print(_stop_line(name, what), file=sys.stderr)
+        print(_stop_line(result["command"], what), file=sys.stderr)
         sys.stdout.flush()
         sys.stderr.flush()
         os._exit(code)

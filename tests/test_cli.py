@@ -249,14 +249,16 @@ def test_output_paths_that_cannot_be_written_get_one_line(tmp_path, capsys):
         ensure_folder(figs / "figures")
 
 
-def test_the_command_name_skips_the_global_flags_and_their_values():
-    from mubot_jax.cli import command_name
-
-    for argv, name in ((["sweep", "--quick"], "sweep"), (["--compile-cache", "off", "sweep"], "sweep"),
-                       (["--compile-cache=off", "explore", "--quick"], "explore"), (["--compile", "/tmp/c", "report", "d"], "report"),
-                       (["--quiet-compile", "simulate"], "simulate"), (["--compile-cache", "off"], ""), ([], "")):
-        assert command_name(argv) == name, argv
-    assert set(build_parser()._subparsers._group_actions[0].choices) >= {"sweep", "explore", "report", "simulate"}
+def test_the_command_is_named_as_argparse_reads_it(tmp_path, capsys):
+    """The name the stop line uses is argparse's: a global flag's value before the command, or a
+    prefix of the flag, is not taken for the command."""
+    missing = str(tmp_path / "none")
+    for argv in (["--compile-cache", "off", "report", missing], ["--compile", "off", "report", missing],
+                 ["--compile-cache=off", "--quiet-compile", "report", missing]):
+        seen = []
+        assert main(argv, on_parsed=seen.append) == 2, argv
+        assert seen == ["report"], argv
+        capsys.readouterr()
 
 
 @pytest.mark.parametrize("sig,code,word", [("SIGTERM", 143, "terminated"), ("SIGINT", 130, "interrupted")])

@@ -239,25 +239,6 @@ def test_line_figure_marks_the_papers_samples():
 QUICK_FLAT = Path(__file__).parent / "data" / "explore_quick_flat_settings"
 
 
-def _keeps(new, old, where=""):
-    """Every field of ``old`` is in ``new`` with its value (new may have more): floats to 1e-12
-    relative (the host-side analysis may differ by an ulp from CPU to CPU; a float32 result that
-    changed at all would differ by ~1e-7), everything else exactly."""
-    if isinstance(old, dict):
-        assert isinstance(new, dict), where
-        for k, v in old.items():
-            assert k in new, f"{where}/{k} missing"
-            _keeps(new[k], v, f"{where}/{k}")
-    elif isinstance(old, list):
-        assert isinstance(new, list) and len(new) == len(old), where
-        for i, (a, b) in enumerate(zip(new, old)):
-            _keeps(a, b, f"{where}[{i}]")
-    elif isinstance(old, float):
-        assert isinstance(new, float) and math.isclose(new, old, rel_tol=1e-12, abs_tol=1e-300), f"{where}: {new} != {old}"
-    else:
-        assert new == old and type(new) is type(old), f"{where}: {new!r} != {old!r}"
-
-
 def test_a_folder_written_with_flat_settings_is_reanalysed_once_then_served_as_finished(tmp_path):
     """tests/data/explore_quick_flat_settings is ``explore --quick``'s folder (float32, as the CLI
     runs) as the code wrote it before the settings held a SearchProtocol and a ModelOptions, and
@@ -267,6 +248,8 @@ def test_a_folder_written_with_flat_settings_is_reanalysed_once_then_served_as_f
     gains the new ones, results.csv keeps every old column's text.  A second run serves it as finished."""
     import os
     import shutil
+
+    from test_sweep import _superset
 
     out = tmp_path / "old"
     shutil.copytree(QUICK_FLAT, out)
@@ -284,7 +267,9 @@ def test_a_folder_written_with_flat_settings_is_reanalysed_once_then_served_as_f
     assert (out / "settings.json").read_bytes() == before[Path("settings.json")]
     for rel in (k for k in before if k.parts[0] == "points"):
         new, old = json.loads((out / rel).read_text()), json.loads(before[rel])
-        _keeps(new, old, str(rel))
+        # every float to 1e-12 relative (the host-side analysis may differ by an ulp from CPU to CPU; a
+        # float32 result that changed at all would differ by ~1e-7), everything else exactly
+        _superset(new, old, str(rel), host_side=lambda where: True)
         assert all(math.isfinite(r["analysis"]["strouhal"]) for r in new["repeats"] if r["final_speed_cm_s"] > 0)
     with open(out / "results.csv", newline="") as fh:
         rows = list(csv.DictReader(fh))

@@ -206,22 +206,24 @@ FORMAT1_ARGS = ["sweep", "--noa", "2", "--stiffness", "H", "--hm", "3,4", "--rep
                 "--amplitude-max", "2.68"]  # the folder's cap (fitted for the model of its time)
 
 
-def _superset(new, old, where="") -> None:
+def _superset(new, old, where="", host_side=None) -> None:
     """Every field of ``old`` is in ``new`` with the same value (new may have more): exactly for
     ints, strings and the JAX results (speeds, gaits, σ come straight from the float32 EPHE states,
     which are compared bit for bit below), to 1e-12 relative for the float64 host-side analysis
     (wavelengths, thrust splits): numpy's BLAS/LAPACK kernels differ by CPU (the reference was
-    written on an Intel AVX-512 machine; an AMD EPYC gives 1-ulp differences in a wavelength fit)."""
+    written on an Intel AVX-512 machine; an AMD EPYC gives 1-ulp differences in a wavelength fit).
+    ``host_side(where)`` says which floats are host-side (default: a sweep record's analysis)."""
+    host_side = host_side or _host_side
     if isinstance(old, dict):
         assert isinstance(new, dict), where
         for k, v in old.items():
             assert k in new, f"{where}/{k} missing"
-            _superset(new[k], v, f"{where}/{k}")
+            _superset(new[k], v, f"{where}/{k}", host_side)
     elif isinstance(old, list):
         assert isinstance(new, list) and len(new) == len(old), where
         for i, (a, b) in enumerate(zip(new, old)):
-            _superset(a, b, f"{where}[{i}]")
-    elif isinstance(old, float) and _host_side(where):
+            _superset(a, b, f"{where}[{i}]", host_side)
+    elif isinstance(old, float) and host_side(where):
         assert type(new) is type(old) and math.isclose(new, old, rel_tol=1e-12, abs_tol=1e-300), \
             f"{where}: {new!r} != {old!r}"
     else:

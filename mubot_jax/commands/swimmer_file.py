@@ -143,7 +143,7 @@ def _case_record(doc: dict, path: str) -> SwimmerFile:
 
 def _point_record(doc: dict, path: str) -> SwimmerFile:
     from ..io import read_json
-    from ..study.cases import make_model
+    from ..study.explore import point_model
 
     settings_path = Path(path).resolve().parent.parent / "settings.json"
     if not settings_path.is_file():
@@ -154,10 +154,7 @@ def _point_record(doc: dict, path: str) -> SwimmerFile:
     point = doc["point"]
     gait, speed = _best_repeat_gait(doc, path)
     try:
-        model = make_model(int(point["noa"]), point["stiffness"], point["hm"], ca=float(point["ca"]),
-                           cp=float(point["cp"]), ar=float(point["ar"]), cf=float(point["cf"]), cd=float(point["cd"]),
-                           resistance=float(point["resistance"]), fin_stiffness_ratio=float(point["fin_ratio"]),
-                           options=options)
+        model = point_model(point, options)
     except (KeyError, ValueError, TypeError) as exc:
         raise UsageError(f"--gait {path!r}: the point's model cannot be rebuilt ({exc})") from None
     stiffness = point["stiffness"]

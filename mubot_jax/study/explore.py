@@ -149,11 +149,13 @@ def point_name(values: dict, grid) -> str:
     return "_".join(parts)
 
 
-def point_model(values: dict, settings: ExploreSettings):
-    """The :class:`~mubot_jax.physics.model.Model` of a point (``make_model`` with its values)."""
+def point_model(values: dict, model_options: ModelOptions):
+    """The :class:`~mubot_jax.physics.model.Model` of a point (``make_model`` with its values: those
+    of :meth:`ExploreSettings.point_values`, or a point record's ``point``) under the study's model
+    options."""
     return make_model(values["noa"], values["stiffness"], values["hm"], ca=values["ca"], cp=values["cp"],
                       ar=values["ar"], cf=values["cf"], cd=values["cd"], resistance=values["resistance"],
-                      fin_stiffness_ratio=values["fin_ratio"], options=settings.model_options)
+                      fin_stiffness_ratio=values["fin_ratio"], options=model_options)
 
 
 def point_stream(values: dict) -> int:
@@ -166,7 +168,7 @@ def point_stream(values: dict) -> int:
 
 
 def point(values: dict, settings: ExploreSettings) -> engine.Point:
-    return engine.Point(name=point_name(values, settings.grid), model=point_model(values, settings),
+    return engine.Point(name=point_name(values, settings.grid), model=point_model(values, settings.model_options),
                         stream=point_stream(values), amplitude_max=values["cap"])
 
 
