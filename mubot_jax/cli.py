@@ -99,6 +99,14 @@ def is_compile_notice(line: str) -> bool:
 
 
 class _Parser(argparse.ArgumentParser):
+    def __init__(self, *args, **kwargs):
+        super().__init__(*args, **kwargs)
+        # a word that starts with a minus and a digit is a value, not a flag (as Python 3.13's
+        # argparse reads it): before 3.13 only a plain negative number (-1, -.5) was, and `--grid
+        # -1,2` or `--phase -0.5,0` got a misleading "expected one argument" instead of the flag's
+        # own check naming its range.  No flag of this CLI looks like a number.
+        self._negative_number_matcher = re.compile(r"^-\.?\d")
+
     def error(self, message):  # one line, exit 2 (argparse's default prints usage too)
         self.exit(2, f"{self.prog}: error: {message}\n")
 

@@ -67,6 +67,16 @@ DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
 #: 2.68 V → 13.97 cm/s, interpolated).  The model before (pressure on every plane) fitted 2.68 V
 #: (docs/calibration.md).
 AMPLITUDE_MAX = 2.49
+#: how far from the paper's values the CLI lets a study vary a model parameter, as a factor either
+#: side (explore's grid axes, study.grid.RANGES; calibrate's voltage caps).  Three orders of
+#: magnitude leave every study of the model room (the default stiffness study spans a factor 8, the
+#: docs' drag study C_d 0.5–4 against the paper's 2.25, the calibration caps 2–5 V) while refusing
+#: what no swimmer is: K̂b = 1e30 N·mm/rad or C_d = 1e308 overflow the forces to NaN and a 1 MV cap
+#: drives 100 kA through the coil, each found out only after compiling and swimming every rollout
+PARAMETER_RANGE_FACTOR = 1000.0
+#: the voltage caps e_max the CLI takes where a study varies the cap (calibrate --grid, explore's
+#: cap axis), V: a factor :data:`PARAMETER_RANGE_FACTOR` either side of :data:`AMPLITUDE_MAX`
+AMPLITUDE_CAP_RANGE_V = (AMPLITUDE_MAX / PARAMETER_RANGE_FACTOR, AMPLITUDE_MAX * PARAMETER_RANGE_FACTOR)
 FREQUENCY_MIN = 0.5  #: f_min, Hz (not in the paper; calibration choice, docs/calibration.md)
 FREQUENCY_MAX = 2.5  #: f_max, Hz (not in the paper; calibration choice, docs/calibration.md)
 SIGMA_FLOOR = 0.01  #: lower bound on EPHE's σ (logit units / cycles) so the search never freezes

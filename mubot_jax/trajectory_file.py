@@ -52,6 +52,8 @@ def save_npz(path, model, gait, options, labels, traj, points, speed_m_s) -> Non
 
 def load_npz(path) -> dict:
     """Read a file written by :func:`save_npz`; ValueError when it is not one."""
+    if os.path.isdir(path):  # "no such file" would send the user looking for a file that is there
+        raise ValueError(f"{path!r} is a folder, not a trajectory file")
     if not os.path.isfile(path):
         raise FileNotFoundError(f"no such file: {path!r}")
     try:

@@ -9,6 +9,7 @@ the fragment (the argument it names).
 
 from __future__ import annotations
 
+import json
 import sys
 from pathlib import Path
 
@@ -42,6 +43,16 @@ def prepare_inputs(folder: Path) -> None:
                                        '"frequency_Hz": 2.0}}')
     (folder / "rep" / "cases").mkdir(parents=True)
     (folder / "rep" / "cases" / "noa2_H_HM-4.json").write_text("{}")
+    (folder / "gait2d.json").write_text('{"amplitude_V": [[1, 2], [3, 4]], "phase_cycles": [[0, 0.2], [0, 0.2]], '
+                                        '"frequency_Hz": [2.0, 2.0]}')  # a batch of two gaits, not one
+    # a case record complete but for the thrusts, which the report indexes by mechanism
+    summary = dict(best_repeat=0, speed_cm_s=5.0, speed_BL_s=0.5, speed_cm_s_mean=5.0, frequency_Hz=2.0,
+                   wavelength_m=0.1, waves_per_segment=0.2, thrust_total_N="abc", tail_torque_rms_Nm=None,
+                   drag_thrust_per_link_N=None, balancing_mechanism=None)
+    record = {"case": {"name": "noa2_H_HM-4", "noa": 2, "stiffness": "H", "hm": "HM-4"}, "summary": summary,
+              "repeats": [{"final_speed_cm_s": 5.0, "best_gait": {}}]}
+    (folder / "textthrust" / "cases").mkdir(parents=True)
+    (folder / "textthrust" / "cases" / "noa2_H_HM-4.json").write_text(json.dumps(record))
 
 
 def _proc(path: str) -> str:
@@ -91,6 +102,15 @@ CLI_CASES = [
     ("--gait file missing", ["animate", "--gait", "missing.json", "--out", "a.gif"], 2, "no such file"),
     ("--gait a folder", ["simulate", "--gait", "adir.json"], 2, "is a folder"),
     ("--gait co-design file without its model", ["simulate", "--gait", "oldcodesign.json"], 2, "rerun"),
+    ("--gait file of 2-D amplitudes", ["simulate", "--noa", "2", "--gait", "gait2d.json"], 2,
+     "'gait2d.json': amplitude_V must be"),
+    ("--from-npz a folder", ["animate", "--from-npz", "dir.npz", "--out", "a.gif"], 2, "is a folder"),
+    ("report on a case record whose thrust is text", ["report", "textthrust"], 2, "summary.thrust_total_N"),
+    ("calibrate grid -1,2 (a value starting with a minus)", ["calibrate", "--grid", "-1,2"], 2,
+     "--grid: needs at least two distinct voltage caps, each in 0.00249..2490 V"),
+    ("calibrate grid 1e308,2", ["calibrate", "--grid", "1e308,2"], 2, "each in 0.00249..2490 V"),
+    ("reproduce --only ''", ["reproduce", "--only", ""], 2, "selects nothing; give a comma list of: default"),
+    ("reproduce --only of unknown names", ["reproduce", "--only", "bogus"], 2, "unknown variant"),
     # output paths (the audit's item 6)
     ("sweep --out an existing file", ["sweep", "--quick", "--out", "afile"], 2, "is a file"),
     ("sweep --out a path under a file", ["sweep", "--quick", "--out", "afile/sub"], 2, "is a file"),
@@ -103,6 +123,9 @@ CLI_CASES = [
     ("animate --out unwritable", ["animate", *SHORT, "--out", _proc("x.gif")], 2, "cannot write in"),
     ("optimize --out unwritable", ["optimize", "--steps", "1", "--out", _proc("x.json")], 2, "cannot write in"),
     ("sweep --out unwritable", ["sweep", "--quick", "--out", _proc("sweepx")], 2, "sweepx"),
+    ("pareto --out an existing file", ["pareto", "--out", "afile"], 2, "is a file"),
+    ("pareto --out a path under a file", ["pareto", "--out", "afile/sub"], 2, "is a file"),
+    ("pareto --out unwritable", ["pareto", "--out", _proc("paretox")], 2, "paretox"),
 ]
 
 

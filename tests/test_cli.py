@@ -99,6 +99,15 @@ def test_gait_flags_are_parsed():
     assert (float(model.ca), float(model.cp)) == (0.5, 0.7)
 
 
+def test_a_list_starting_with_a_minus_is_a_value_not_a_flag():
+    """argparse before Python 3.13 read ``-1,2`` as an unknown flag ("expected one argument"); the
+    CLI reads it as the value, so the flag's own check answers."""
+    args = build_parser().parse_args(["simulate", "--noa", "2", "--phase", "-0.25,0", "--amplitude", "-.5,1"])
+    assert (args.phase, args.amplitude) == ("-0.25,0", "-.5,1")
+    with pytest.raises(SystemExit):  # a mistyped flag is still one
+        build_parser().parse_args(["simulate", "--phase", "-x"])
+
+
 BAD = [
     ["simulate", "--noa", "0"],
     ["simulate", "--noa", "two"],

@@ -30,6 +30,18 @@ def test_ranges_lists_and_labels():
     assert G.parse_axis("cap=2:2:1") == ("cap", (2.0,))
 
 
+def test_the_accepted_ranges_hold_every_value_the_docs_and_presets_use():
+    """The ranges refuse only the absurd: every preset, the docs' examples and Table I's values are in."""
+    for specs in G.PRESETS.values():
+        G.parse_grid(specs)
+    for spec in ("stiffness=0.02:0.12:6", "fin_ratio=1:8:4:log", "cd=0.5:4:6:log", "stiffness=0.015625:0.125:6:log",
+                 "cap=1.5,2.49", "ca=0,1", "cp=0,0.5,1", "cf=0.06", "resistance=8,10,20", "ar=2,3"):
+        G.parse_axis(spec)
+    from mubot_jax.commands.arguments import VOLTAGE_CAP_RANGE
+
+    assert G.RANGES["cap"] == VOLTAGE_CAP_RANGE  # calibrate --grid takes the caps explore's cap axis takes
+
+
 def test_default_grid_is_the_stiffness_study_the_paper_asked_for():
     grid = dict(G.parse_grid(G.DEFAULT_GRID_SPECS))
     k = np.array(grid["stiffness"])
@@ -55,8 +67,17 @@ def test_default_grid_is_the_stiffness_study_the_paper_asked_for():
     ("noa=0", "integer in 1..32"),
     ("noa=2.5", "integer in 1..32"),
     ("hm=5", "not one of"),
-    ("cd=-1", ">= 0"),
-    ("resistance=0", "> 0"),
+    ("cd=-1", "must be in 0..2250"),
+    ("resistance=0", "must be in 0.01..10000 ohm"),
+    # physically absurd values, refused with the accepted range (a factor 1000 either side of the
+    # paper's values) instead of compiling and swimming every rollout to NaN
+    ("stiffness=1e30", "must be in 3.125e-05..62.5 N·mm/rad"),
+    ("stiffness=0.01:1e30:3", "must be in 3.125e-05..62.5 N·mm/rad"),
+    ("cd=1e308", "must be in 0..2250"),
+    ("cap=1e6", "must be in 0.00249..2490 V"),
+    ("resistance=1e-9", "must be in 0.01..10000 ohm"),
+    ("fin_ratio=1e9", "must be in 0.005..5000"),
+    ("ar=1e-9", "must be in 0.002..2000"),
     ("stiffness=nan", "finite"),
     ("stiffness=H,0.0625", "K̂b twice"),
     ("cd=1,1", "repeated"),
@@ -165,6 +186,9 @@ def test_streams_common_along_continuous_axes_and_table_one_codes_kept():
     (["--grid", "noa=2", "--preset", "sweep"], "give one", False),
     (["--grid", "noa=2", "--grid", "noa=4"], "more than once", False),
     (["--grid", "stiffness=0.01:0.2:1000", "--grid", "cd=0.1:5:1000"], "refused", False),
+    (["--grid", "stiffness=1e30"], "must be in 3.125e-05..62.5 N·mm/rad", True),
+    (["--grid", "noa=2", "--grid", "cd=1e308"], "must be in 0..2250", True),
+    (["--grid", "cap=1e6"], "must be in 0.00249..2490 V", True),
 ])
 def test_cli_refuses_bad_grids_with_one_line(args, words, before_jax, tmp_path):
     """Exit 2, one line, nothing written; a bad axis is refused while parsing, before JAX loads."""

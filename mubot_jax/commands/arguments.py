@@ -102,6 +102,25 @@ def power_budget_type(text) -> float:
     return value
 
 
+#: the voltage caps a study may vary the cap over, V (defaults.AMPLITUDE_CAP_RANGE_V: the reasons)
+VOLTAGE_CAP_RANGE = _d.AMPLITUDE_CAP_RANGE_V
+
+
+def voltage_caps_type(text) -> tuple:
+    """``calibrate --grid``: at least two distinct voltage caps, V, each in :data:`VOLTAGE_CAP_RANGE`
+    (explore's ``cap`` axis takes the same): a cap of 1e308 V compiled and ran a whole fit before
+    anything refused it, and one <= 0 V is no drive at all."""
+    lo, hi = VOLTAGE_CAP_RANGE
+    accepted = f"each in {lo:g}..{hi:g} V"
+    try:
+        caps = tuple(float(v) for v in str(text).split(",") if v.strip())
+    except ValueError:
+        raise _argparse_error(f"expected comma-separated voltage caps, {accepted}, got {text!r}") from None
+    if len(caps) < 2 or len(set(caps)) != len(caps) or not all(lo <= v <= hi for v in caps):
+        raise _argparse_error(f"needs at least two distinct voltage caps, {accepted}, got {text!r}")
+    return caps
+
+
 def float_pair(text):
     """``FMIN,FMAX``: two comma-separated numbers."""
     import argparse

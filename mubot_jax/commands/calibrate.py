@@ -4,10 +4,9 @@ of the 36-case sweep to R, the cap and the frequency band (docs/calibration.md).
 from __future__ import annotations
 
 import argparse
-import math
 
 from . import UsageError
-from .arguments import path_type
+from .arguments import VOLTAGE_CAP_RANGE, path_type, voltage_caps_type
 
 
 def register(subparsers):
@@ -22,7 +21,9 @@ def register(subparsers):
     p.add_argument("--out", default="results/calibration", type=path_type, help="output folder (default results/calibration)")
     p.add_argument("--skip-fit", action="store_true", help="sensitivity only, around the current defaults")
     p.add_argument("--skip-sensitivity", action="store_true", help="fit only")
-    p.add_argument("--grid", default=None, help="voltage caps for the fit, V, comma-separated (default: "
+    p.add_argument("--grid", default=None, type=voltage_caps_type,
+                   help=f"voltage caps for the fit, V, comma-separated, each in {VOLTAGE_CAP_RANGE[0]:g}.."
+                   f"{VOLTAGE_CAP_RANGE[1]:g} V (default: "
                    "mubot_jax.campaign.calibration.FIT_GRID_V, 2,2.5,3,3.5,4,5)")
     p.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)  # smoke test: tiny sweeps, NoA 2 fit
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
@@ -35,14 +36,7 @@ def run(args) -> int:
 
     if args.skip_fit and args.skip_sensitivity:
         raise UsageError("--skip-fit and --skip-sensitivity together leave nothing to do")
-    grid = FIT_GRID_V
-    if args.grid is not None:
-        try:
-            grid = tuple(float(v) for v in args.grid.split(",") if v.strip())
-        except ValueError:
-            raise UsageError(f"--grid expects comma-separated voltages, got {args.grid!r}") from None
-        if len(grid) < 2 or any(not (math.isfinite(v) and v > 0) for v in grid) or len(set(grid)) != len(grid):
-            raise UsageError(f"--grid needs at least two distinct finite voltages > 0, got {args.grid!r}")
+    grid = FIT_GRID_V if args.grid is None else args.grid
     base, case, target = SweepSettings(), FIT_CASE, FIT_TARGET_CM_S
     if args.quick:
         base = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2", "HM-4"), repeats=1, updates=2, rollouts=6,

@@ -12,7 +12,6 @@ from __future__ import annotations
 import math
 import os
 
-from . import UsageError
 from .arguments import path_type, power_weights_type
 from .study_args import add_protocol_args, protocol_from_args
 from .swim_args import add_model_args, build_model
@@ -44,11 +43,10 @@ def register(subparsers) -> None:
 
 
 def run(args) -> int:
-    weights = list(args.weights)
-    if os.path.exists(args.out) and not os.path.isdir(args.out):
-        raise UsageError(f"--out: {args.out!r} is a file; give a folder")
+    from ..io import atomic_write_json, ensure_folder, save_figure
     from ..study.settings import PARETO_PROTOCOL
 
+    weights = list(args.weights)
     protocol = protocol_from_args(args, PARETO_PROTOCOL)
     # two kernels (speed, power) per update over every weight's rollouts
     check_work("this Pareto run", 2 * len(weights) * protocol.rollouts * protocol.updates, protocol.n_steps,
@@ -56,12 +54,15 @@ def run(args) -> int:
 
     import jax
 
-    from ..io import atomic_write_json, ensure_folder, save_figure
     from ..presentation.pareto_figure import pareto_figure
     from ..study.pareto import pareto_front
 
     model, labels = build_model(args)
     config, options = protocol.ephe_config(model.noa), protocol.options()
+    # the folder is made and probed for writing once the arguments are checked, before any compile,
+    # as sweep and explore make theirs: a --out under a file, in an unwritable folder or under /proc
+    # is refused in one line at once, not after the whole front has been searched
+    out = ensure_folder(args.out)
     hm = labels["hm"] or "custom"
     print(f"pareto: NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, {len(weights)} weights × "
           f"{protocol.updates} updates × {protocol.rollouts} rollouts, seed {protocol.seed}", flush=True)
@@ -71,7 +72,6 @@ def run(args) -> int:
     for i, w in enumerate(res.weights):
         print(f"{w:10.4g} {100 * res.speed_m_s[i]:8.3f} {res.electrical_power_W[i]:8.4f} "
               f"{res.energy_per_metre_J_m[i]:8.3f} {res.cost_of_transport[i]:8.3f}  {'*' if res.front[i] else ''}")
-    out = ensure_folder(args.out)
     doc = {"noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"], "seed": protocol.seed,
            "updates": protocol.updates, "rollouts": protocol.rollouts, "elite": protocol.elite,
            "duration": protocol.duration, "window": protocol.window, "dt": protocol.dt, **res.to_dict()}

@@ -25,13 +25,34 @@ def register(subparsers):
                    help=f"comma list of variants and experiments to run (default all: {','.join(VARIANTS)},"
                    f"{','.join(EXPERIMENT_KEYS)}; an experiment runs the default variant too)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.set_defaults(func=run)
+    p.set_defaults(func=run, check_args=check_args)
+
+
+def _only(args):
+    """``--only`` as a tuple of names (None: everything)."""
+    return None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
+
+
+def check_args(args) -> None:
+    """Before JAX loads: ``--only`` names at least one known variant or experiment (an empty
+    selection would run nothing and write an empty reproduction table over the folder's)."""
+    from ..campaign.variants import EXPERIMENT_KEYS, VARIANTS
+
+    only, choices = _only(args), (*VARIANTS, *EXPERIMENT_KEYS)
+    if only is None:
+        return
+    if not only:
+        raise UsageError(f"--only {args.only!r} selects nothing; give a comma list of: {', '.join(choices)}")
+    unknown = [v for v in only if v not in choices]
+    if unknown:
+        raise UsageError(f"--only: unknown variant(s) or experiment(s) {', '.join(unknown)}; choose from "
+                         f"{', '.join(choices)}")
 
 
 def run(args) -> int:
     from ..campaign.reproduction import run_reproduction
 
-    only = None if args.only is None else tuple(v.strip() for v in args.only.split(",") if v.strip())
+    only = _only(args)
     # the command as the report shows it: what decides the content, not where it was written
     command = "mubot-jax reproduce" + ("" if only is None else f" --only {','.join(only)}")
     try:

@@ -56,11 +56,30 @@ def _number(doc: dict, key: str, path: str) -> float:
     return float(v)
 
 
+#: a gait file's gait fields: one gait, so a list of NoA numbers or one number (make_gait takes a
+#: batch too, which a file's one swim cannot use: an array of arrays failed later, in a traceback)
+_GAIT_FIELDS = (("amplitude_V", 1, "a list of one voltage per actuator"),
+                ("phase_cycles", 1, "a list of one phase per actuator"), ("frequency_Hz", 0, "one number"))
+
+
 def _gait(record, path: str):
+    import numpy as np
+
     from ..physics.gait import gait_from_dict
 
     if not isinstance(record, dict):
         raise UsageError(f"--gait {path!r} holds no gait record (amplitude_V, phase_cycles, frequency_Hz)")
+    for key, ndim, what in _GAIT_FIELDS:
+        if key not in record:
+            continue  # gait_from_dict names what is missing
+        try:
+            shape = np.shape(record[key])
+        except ValueError:  # a ragged list of lists
+            shape = None
+        if shape is None or len(shape) != ndim:
+            got = ("a ragged list of lists" if shape is None else f"{record[key]!r}" if shape == ()
+                   else f"an array of shape {shape}")
+            raise UsageError(f"--gait {path!r}: {key} must be {what} (a gait file holds one gait), got {got}")
     try:
         return gait_from_dict(record)
     except (ValueError, TypeError) as exc:

@@ -48,6 +48,30 @@ COLUMNS = {"noa": "noa", "stiffness": "stiffness_k_hat_Nmm_per_rad", "fin_ratio"
 MAX_NOA = 32
 MAX_VALUES = 1000  # per axis: beyond this a typo (a count of 1e6) is more likely than a study
 
+#: how far from the paper's values a numeric axis may go, as a factor either side (the reasons:
+#: mubot_jax.defaults.PARAMETER_RANGE_FACTOR)
+RANGE_FACTOR = _d.PARAMETER_RANGE_FACTOR
+
+
+def _accepted_range(name: str) -> tuple:
+    """(lo, hi) of a numeric axis: :data:`RANGE_FACTOR` below the smallest and above the largest of
+    the paper's values; from 0 for the coefficients that may be switched off (C_a, C_p, C_f, C_d:
+    lowest 0, inclusive), whose largest value then sets the top alone."""
+    _, _, paper, low, exclusive = PARAMETERS[name]
+    hi = max(paper) * RANGE_FACTOR
+    return (min(paper) / RANGE_FACTOR if exclusive else float(low)), hi
+
+
+#: the accepted range of each numeric axis (noa and hm have their own checks)
+RANGES: Mapping[str, tuple] = {n: _accepted_range(n) for n in PARAMETERS if n not in ("noa", "hm")}
+
+
+def format_range(name: str) -> str:
+    """``"lo..hi unit"`` of axis ``name``, as the refusals say it."""
+    lo, hi = RANGES[name]
+    unit = PARAMETERS[name][1]
+    return f"{lo:g}..{hi:g}" + (f" {unit}" if unit else "")
+
 #: ``explore``'s default: the stiffness study the paper asked for — K̂b from 0.25 to 2 times Table
 #: I's H in steps of H/8 (15 values; L, M and H are among them) × NoA 2/4/6 × HM-3/HM-4
 DEFAULT_GRID_SPECS = ("noa=2,4,6", "stiffness=0.015625:0.125:15", "hm=HM-3,HM-4")
@@ -83,10 +107,9 @@ def _check_value(name: str, v):
         if x != int(x) or not 1 <= x <= MAX_NOA:
             raise ValueError(f"grid axis noa: {v!r} is not an integer in 1..{MAX_NOA}")
         return int(x)
-    _, unit, _, low, exclusive = PARAMETERS[name]
-    if x < low or (exclusive and x == low):
-        raise ValueError(f"grid axis {name}: {v!r} must be {'>' if exclusive else '>='} {low:g}"
-                         + (f" {unit}" if unit else ""))
+    lo, hi = RANGES[name]
+    if not lo <= x <= hi:
+        raise ValueError(f"grid axis {name}: {v!r} must be in {format_range(name)}")
     return x
 
 

@@ -278,9 +278,20 @@ def read_case(path) -> dict:
     if not (isinstance(case["noa"], int) and case["noa"] >= 1) or case["stiffness"] not in STIFFNESS_ORDER \
             or case["hm"] not in HM_ORDER or case_name(case["noa"], case["stiffness"], case["hm"]) != case["name"]:
         raise damaged(f"has an impossible case {({k: case[k] for k in CASE_KEYS})}")
-    bad = [k for k in ("speed_cm_s", "speed_BL_s", "speed_cm_s_mean", "frequency_Hz") if not _number_or_none(summary[k])]
+    bad = [k for k in ("speed_cm_s", "speed_BL_s", "speed_cm_s_mean", "frequency_Hz", "wavelength_m",
+                       "waves_per_segment") if not _number_or_none(summary[k])]
+    # the mechanisms' thrusts and torques (by name) and the drag thrust per link (a list), None for a
+    # case without a valid result: the report and figures index them, so text in their place was an
+    # AttributeError there instead of this file named
+    bad += [k for k in ("thrust_total_N", "tail_torque_rms_Nm") if not (
+        summary[k] is None or isinstance(summary[k], dict) and all(_number_or_none(v) for v in summary[k].values()))]
+    if not (summary["drag_thrust_per_link_N"] is None or isinstance(summary["drag_thrust_per_link_N"], list)
+            and all(_number_or_none(v) for v in summary["drag_thrust_per_link_N"])):
+        bad.append("drag_thrust_per_link_N")
     if bad:
         raise damaged(f"has non-numeric {', '.join('summary.' + k for k in bad)}")
+    if not (summary["balancing_mechanism"] is None or isinstance(summary["balancing_mechanism"], str)):
+        raise damaged(f"names balancing mechanism {summary['balancing_mechanism']!r}, not a mechanism's name")
     reps = rec.get("repeats")
     if not (isinstance(reps, list) and reps and all(isinstance(r, dict) and _number_or_none(r.get("final_speed_cm_s"))
                                                      and isinstance(r.get("best_gait"), dict) for r in reps)):
