@@ -19,7 +19,14 @@ buffer = XLA's peak scratch for that call, which is where reverse-mode residuals
   (``reverse=CheckpointedReverse(chunk, remat_step=True)``);
 * ``chunks-noremat`` — √N chunks checkpointed, steps inside a chunk not (``remat_step=False``);
 * ``none``        — plain scan, no checkpointing, stores every step's intermediates
-  (``reverse=PlainReverse()``).
+  (``reverse=PlainReverse()``);
+* ``gait-forward`` — ``gradients.forward_gait_gradient_kernel``, the kernel of
+  ``gradients.batch_reward_and_gait_grad`` (the gait refinement's): the gait's gradient only, by
+  forward mode (2·NoA tangents through one scan, no stored states).
+
+The refinement's batch (a sweep group's 12 cases × 3 repeats)::
+
+    python benchmarks/grad_cost.py --batch 36 --variants forward,adjoint,gait-forward --noa 2
 
 The batch is laid out over ``--devices`` host CPU devices (default: one per core, as the CLI makes
 them) the way ``batch_rewards`` and ``batch_reward_and_grad`` lay it out
@@ -62,7 +69,7 @@ def main(argv=None):
     add_swim_args(p)
     p.add_argument("--batch", type=int, default=1, help="gaits per call (vmapped)")
     p.add_argument("--variants", default="forward,adjoint,chunks",
-                   help="comma list of forward, adjoint, chunks, chunks-noremat, none")
+                   help="comma list of forward, adjoint, chunks, chunks-noremat, none, gait-forward")
     p.add_argument("--chunk", type=int, default=None,
                    help="steps per adjoint block / checkpointed chunk (default: each mode's own)")
     p.add_argument("--devices", type=int, default=os.cpu_count(),
@@ -106,6 +113,7 @@ def main(argv=None):
         "chunks": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=True)),
         "chunks-noremat": lambda: grad_fn(CheckpointedReverse(chunk=args.chunk, remat_step=False)),
         "none": lambda: grad_fn(PlainReverse()),
+        "gait-forward": lambda: (gradients.forward_gait_gradient_kernel, (split_model, split_gaits), {"options": opts}),
         "forward, 1 device": lambda: forward_fn(split=False),
         "adjoint, 1 device": lambda: grad_fn(BatchedAdjoint(block=block), split=False),
     }

@@ -15,9 +15,10 @@ from pathlib import Path
 
 import numpy as np
 
-#: a sweep small enough to run in seconds (NoA 1, one case, 0.4-s swims)
+#: a sweep small enough to run in seconds (NoA 1, one case, 0.4-s swims; without the refinement,
+#: whose gradient compile would be most of the run)
 TINY_SWEEP = ["--noa", "1", "--stiffness", "H", "--hm", "4", "--repeats", "1", "--updates", "3", "--rollouts", "4",
-              "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress"]
+              "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress", "--no-refine"]
 SHORT = ["--noa", "2", "--duration", "0.2", "--window", "0.1"]
 
 

@@ -41,14 +41,14 @@ def _imports(path: Path):
             if target.split(".")[0] != "mubot_jax":
                 continue
             names = [a.name for a in node.names]
-            # "from . import x" imports submodules
-            for n in names:
-                sub = f"{target}.{n}"
-                if (ROOT.parent / (sub.replace(".", "/") + ".py")).exists() or (ROOT.parent / sub.replace(".", "/")).is_dir():
-                    yield sub, [], node.lineno
-                    break
-            else:
-                yield target, names, node.lineno
+            # "from . import x, y" imports submodules: every one of them (the rest are names of target)
+            subs = [n for n in names if (ROOT.parent / (f"{target}.{n}".replace(".", "/") + ".py")).exists()
+                    or (ROOT.parent / f"{target}.{n}".replace(".", "/")).is_dir()]
+            for n in subs:
+                yield f"{target}.{n}", [], node.lineno
+            rest = [n for n in names if n not in subs]
+            if rest or not subs:
+                yield target, rest, node.lineno
         elif isinstance(node, ast.Import):
             for a in node.names:
                 if a.name.split(".")[0] == "mubot_jax":
@@ -81,6 +81,8 @@ def test_imports_point_down_and_use_public_names(path):
     for target, names, line in _imports(path):
         if me == "mubot_jax":
             continue  # the root re-exports the public API of the layers
+        if target == "mubot_jax" and names == ["__version__"]:
+            continue  # the version string is the root's own (the CLI's --version)
         assert target != "mubot_jax", f"{me}:{line} imports the package root (import the layer module instead)"
         assert _layer(target) <= _layer(me), f"{me}:{line} imports {target}, a layer above it"
         if target.split(".")[:2] != me.split(".")[:2] or target == me:

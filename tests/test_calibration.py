@@ -45,7 +45,7 @@ def test_resistance_and_voltage_cap_are_degenerate_up_to_back_emf():
 
 def test_end_to_end_tiny(tmp_path):
     base = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2", "HM-4"), repeats=1, updates=2, rollouts=6,
-                         elite=3, duration=0.6, window=0.3)
+                         elite=3, duration=0.6, window=0.3, refine=False)
     case = (2, "H", "HM-4")
     first = calibration.fit_amplitude_cap(base, tmp_path / "fit", grid=(1.0, 5.0), case=case, target_cm_s=-1.0,
                                           progress=False)

@@ -57,7 +57,7 @@ def test_a_sweep_compiles_each_update_function_once(tmp_path):
     """Three EPHE updates and the final re-evaluation of a sweep trace ask, tell and the reward kernel
     once each (the re-evaluation is padded to the update's batch so it reuses the compilation)."""
     settings = SweepSettings(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=2, updates=3, rollouts=4, elite=2,
-                             duration=0.2, window=0.1, seed=7)
+                             duration=0.2, window=0.1, seed=7, refine=False)
     hot = (ephe.batch_ask, ephe.batch_tell, rollout.batched_reward_kernel)
     before = [f.traces for f in hot]
     assert run_sweep(settings, tmp_path / "s", progress=False, log=None)["complete"]

@@ -17,7 +17,7 @@ from mubot_jax.campaign.scorecard import CLAIMS
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
 TINY = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2",), repeats=1, updates=2, rollouts=6, elite=3,
-                     duration=0.6, window=0.3)
+                     duration=0.6, window=0.3, refine=False)
 
 
 def _am_and_impulse(model, gait, dt):

@@ -12,7 +12,9 @@ import pytest
 
 from mubot_jax.study import grid as G
 
-QUICK = dict(repeats=2, updates=2, rollouts=8, elite=4, duration=1.0, window=0.5)
+#: the smoke protocol (no refinement: these tests are of the grid and the engine's EPHE, and each
+#: refinement would compile a gradient; tests/test_certified.py tests the refinement in a study)
+QUICK = dict(repeats=2, updates=2, rollouts=8, elite=4, duration=1.0, window=0.5, refine=False)
 
 
 # ---- the grid syntax (no JAX needed) -------------------------------------------------------------

@@ -103,6 +103,25 @@ def test_scan_reward_equals_rollout_reward(model, gaits, grads):
     assert np.all(np.isfinite(v)) and np.any(np.abs(v) > 1e-5)
 
 
+def test_forward_mode_gait_gradient_equals_the_adjoint(model, gaits, grads):
+    """Forward mode (2·NoA tangents through one scan, the refinement's kernel) and the batched
+    adjoint are two exact derivatives of the same discrete swim: in float64 they agree to rounding,
+    entry by entry, and the rewards are the same swim's.  The adjoint is itself checked against
+    finite differences below, so this pins forward mode to the reward's true gradient."""
+    v_adj, _, g_adj = grads
+    v_fwd, g_fwd = gradients.batch_reward_and_gait_grad(model, gaits, OPTS)
+    np.testing.assert_allclose(np.asarray(v_fwd), np.asarray(v_adj), rtol=1e-12, atol=1e-15)
+    for leaf in ("amplitude", "phase", "frequency"):
+        a, f = np.asarray(getattr(g_adj, leaf)), np.asarray(getattr(g_fwd, leaf))
+        np.testing.assert_allclose(f, a, rtol=1e-9, atol=1e-12 * float(np.max(np.abs(a))), err_msg=leaf)
+    assert np.all(np.asarray(g_fwd.phase)[:, 0] == 0.0)  # Ψ_1 is not a coordinate
+    # mode="adjoint" is the adjoint kernel itself (the same compiled program: no new compile)
+    v2, g2 = gradients.batch_reward_and_gait_grad(model, gaits, OPTS, mode="adjoint")
+    np.testing.assert_array_equal(np.asarray(g2.amplitude), np.asarray(g_adj.amplitude))
+    with pytest.raises(ValueError, match="mode must be one of forward, adjoint"):
+        gradients.batch_reward_and_gait_grad(model, gaits, OPTS, mode="reverse")
+
+
 def _central(fun, x, h):
     return (fun(x + h) - fun(x - h)) / (2 * h)
 

@@ -4,10 +4,11 @@ certificate in every feasible direction, projection of infeasible starts, the ac
 cap's KKT multiplier vs a finite difference of the refined reward, and the swim count vs the
 evaluations actually made (float64, conftest).
 
-Gradient compilations are expensive (a minute or two on a 2-core CPU), so everything here runs the
-one compiled gradient kernel of tests/test_gradients.py and tests/test_codesign.py: NoA 2, a 0.5 s
-swim (reward on the last 0.2 s), B = 2 searches, float64; the finite-difference probes reuse it too
-(its rewards, two gaits per call).  Within a whole test session the kernel is compiled once.
+Gradient compilations are expensive on a 2-core CPU, so everything here runs one compiled kernel:
+the refinement's forward-mode gait gradient at NoA 2, a 0.5 s swim (reward on the last 0.2 s),
+B = 2 searches, float64 (tests/test_gradients.py compiles the same program and pins it to the
+adjoint); the finite-difference probes reuse it too (its rewards, two gaits per call).  Within a
+whole test session the kernel is compiled once.
 """
 
 from __future__ import annotations
@@ -61,7 +62,7 @@ def _rewards(model, x):
     x = np.asarray(x, dtype=float)
     pad = -len(x) % 2
     xp = np.concatenate([x, np.repeat(x[-1:], pad, axis=0)])
-    out = [np.asarray(gradients.batch_reward_and_grad(model, mj.vector_to_gait(xp[i:i + 2]), OPTS)[0])
+    out = [np.asarray(gradients.batch_reward_and_gait_grad(model, mj.vector_to_gait(xp[i:i + 2]), OPTS)[0])
            for i in range(0, len(xp), 2)]
     return np.concatenate(out)[:len(x)]
 
@@ -176,19 +177,19 @@ def test_swim_count_equals_evaluations_and_bad_trials_are_rejected(model, starts
     and the result is still never worse than the start."""
     calls, lanes = [], []
     corrupt = {"on": False}
-    real = refine.batch_reward_and_grad
+    real = refine.batch_reward_and_gait_grad
 
     def counting(model_, gaits, options, **kw):
-        v, gm, gg = real(model_, gaits, options, **kw)
+        v, gg = real(model_, gaits, options, **kw)
         calls.append(1)
         lanes.append(int(np.shape(gaits.frequency)[0]))
         if corrupt["on"] and len(calls) == 2:
             v = v - 1.0
         elif corrupt["on"] and len(calls) == 3:
             v = v * np.nan
-        return v, gm, gg
+        return v, gg
 
-    monkeypatch.setattr(refine, "batch_reward_and_grad", counting)
+    monkeypatch.setattr(refine, "batch_reward_and_gait_grad", counting)
     for on, max_steps in ((False, 60), (True, 3)):
         calls.clear()
         lanes.clear()

@@ -28,7 +28,7 @@ from mubot_jax.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
 TINY = SweepSettings(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=3, rollouts=4, elite=2,
-                     duration=0.4, window=0.2)
+                     duration=0.4, window=0.2, refine=False)
 
 
 def main(argv) -> int:
@@ -388,7 +388,7 @@ def test_sigkill_at_any_instant_resumes_bit_identically(tmp_path):
 
     args = [*TINY_SWEEP, "--noa", "1,2", "--updates", "4"]
     settings = SweepSettings(noa=(1, 2), stiffness=("H",), hm=("HM-4",), repeats=1, updates=4, rollouts=4, elite=2,
-                             duration=0.4, window=0.2)
+                             duration=0.4, window=0.2, refine=False)
     ref, out = tmp_path / "ref", tmp_path / "killed"
     p = _cli("sweep", *args, "--out", str(ref))
     assert p.wait(timeout=600) == 0, p.stderr.read()

@@ -10,7 +10,7 @@ from mubot_jax.campaign.scorecard import CLAIMS
 from mubot_jax.study.sweep import SweepSettings
 
 TINY = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=2, rollouts=6, elite=3,
-                     duration=0.6, window=0.3)
+                     duration=0.6, window=0.3, refine=False)
 CASE = (2, "H", "HM-4")
 
 

@@ -189,6 +189,37 @@ def test_each_claim_flips(cid, expected):
     assert verdict(edit(paper_like(), where, fn), cid) == expected
 
 
+def set_noise(fraction):
+    """The repeats' sd of a case's speed, as a fraction of its speed."""
+    return lambda c: c["summary"].update(speed_cm_s_std=fraction * c["summary"]["speed_cm_s"])
+
+
+def test_differences_within_the_search_noise_are_not_graded():
+    """A part comparing optimised speeds is graded "noise" exactly when moving the speeds within
+    ±2 sd of their repeats can change its grade; a noise that cannot change it leaves the grade.
+
+    The paper-like sweep's C3 rests on the fastest case leading the runner-up (6/HM-4/M, 3 % behind)
+    and C7 on stiffness effects of 3–6 %: a repeat spread of 0.1 % decides neither, 3 % decides both
+    parts away (the verdict then rests on what is left, or is "noise" when nothing is)."""
+    base = sc.scorecard(paper_like())
+    quiet = sc.scorecard(edit(paper_like(), ALL, set_noise(0.001)))
+    assert quiet["claims"] == base["claims"] and quiet["line"] == base["line"]
+    noisy = sc.scorecard(edit(paper_like(), ALL, set_noise(0.03)))
+    c3 = {p["part"]: p for p in noisy["claims"]["C3"]["parts"]}
+    assert c3["fastest case"]["grade"] == sc.NOISE and set(c3["fastest case"]["grades_within_noise"]) >= {"pass"}
+    assert c3["slowest speed"]["grade"] == "pass"  # exact to the paper: ±6 % stays within the 10 % pass
+    assert noisy["claims"]["C3"]["verdict"] == "reproduced"  # graded on the parts the noise cannot move
+    assert c3["slowest case"]["grade"] == sc.NOISE  # 2/HM-2/H is 3 % below 2/HM-2/M
+    assert noisy["claims"]["C3"]["this_sweep"].endswith("; fastest case, slowest case within search noise")
+    c7 = noisy["claims"]["C7"]
+    assert c7["parts"][0]["grade"] == sc.NOISE and c7["verdict"] == sc.NOISE
+    assert noisy["counts"][sc.NOISE] >= 1 and "within search noise" in noisy["line"]
+    # a wavelength or a thrust share is not a speed difference: never graded as noise
+    assert all(p["grade"] != sc.NOISE for cid in ("C1", "C4", "C5", "C6", "C8") for p in noisy["claims"][cid]["parts"])
+    # C2: NoA 4 → 6 steps are ≥ 7 % in cm/s here, so 3 % noise cannot flip a group's rise
+    assert noisy["claims"]["C2"]["parts"][0]["grade"] == "pass"
+
+
 @pytest.mark.parametrize("cid, keep", [
     ("C2", lambda k: k["noa"] == 4),  # one NoA
     ("C3", lambda k: (k["noa"], k["hm"], k["stiffness"]) not in ((6, "HM-4", "H"), (2, "HM-2", "H"))),

@@ -203,7 +203,8 @@ def test_report_redraws_without_simulating(quick_dir, monkeypatch):
 FORMAT1 = Path(__file__).parent / "data" / "sweep_format1"
 FORMAT1_ARGS = ["sweep", "--noa", "2", "--stiffness", "H", "--hm", "3,4", "--repeats", "2", "--updates", "2",
                 "--rollouts", "4", "--elite", "2", "--duration", "0.4", "--window", "0.2", "--no-progress",
-                "--amplitude-max", "2.68"]  # the folder's cap (fitted for the model of its time)
+                "--amplitude-max", "2.68", "--no-refine"]  # the folder's cap (fitted for the model of its time); a
+#                                           folder from before the refinement was made without it
 
 
 def _superset(new, old, where="", host_side=None) -> None:
@@ -306,7 +307,8 @@ def test_every_setting_round_trips_through_settings_json(tmp_path):
     changed = dict(noa=(4, 2), stiffness=("L",), hm=("HM-2", "HM-1"), repeats=2, updates=3, rollouts=10, elite=4,
                    duration=1.2, window=0.4, dt=2.0e-3, seed=7, ar=2.5, cf=0.05, cd=1.5, resistance=8.0,
                    amplitude_max=3.1, frequency_min=0.6, frequency_max=2.2, sigma_floor=0.02,
-                   negative_rewards="clip", pressure_planes="no_nose", stiffness_scale="ar2", fin_stiffness_ratio=2.0)
+                   negative_rewards="clip", pressure_planes="no_nose", stiffness_scale="ar2", fin_stiffness_ratio=2.0,
+                   refine=False)
     from mubot_jax.study.settings import MODEL_OPTION_FIELDS, PROTOCOL_FIELDS
 
     own = {f.name for f in dataclasses.fields(SweepSettings)} - {"protocol", "model_options"}

@@ -119,8 +119,9 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
                       progress: bool = True) -> dict:
     """Step 1: the voltage cap at which ``case``'s best repeat swims at ``target_cm_s``.
 
-    Runs the paper's EPHE protocol (``base``'s repeats, updates, rollouts) on the single case for
-    each cap in ``grid`` and interpolates.  Returns the grid's speeds and ``amplitude_max`` (V,
+    Runs the paper's EPHE protocol (``base``'s repeats, updates, rollouts; then the gradient
+    refinement to certified optima when ``base.protocol.refine``) on the single case for each cap in
+    ``grid`` and interpolates.  Returns the grid's speeds, ``refined`` and ``amplitude_max`` (V,
     rounded to 0.01 V; None if the grid does not bracket the target).
     """
     out = Path(out)
@@ -134,7 +135,7 @@ def fit_amplitude_cap(base: SweepSettings, out, *, grid=FIT_GRID_V, case=FIT_CAS
     e_fit = interpolate_crossing([r["amplitude_max_V"] for r in rows], [r["speed_cm_s"] for r in rows], target_cm_s)
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target_cm_s, "resistance_ohm": base.resistance,
             "frequency_band_Hz": [base.protocol.frequency_min, base.protocol.frequency_max], "grid": rows,
-            "amplitude_max_V": None if e_fit is None else round(e_fit, 2)}
+            "refined": base.protocol.refine, "amplitude_max_V": None if e_fit is None else round(e_fit, 2)}
 
 
 #: the factor between successive caps of the bracketing search, and its most steps
@@ -298,7 +299,8 @@ def markdown(fit: dict | None, rows: dict) -> str:
     if fit:
         lines += [f"## Fit on the paper's fastest case ({_short(fit['case'])}, target {fit['target_cm_s']} cm/s)", "",
                   f"R = {fit['resistance_ohm']} Ω, f ∈ {fit['frequency_band_Hz']} Hz; best repeat of the paper's "
-                  "EPHE protocol per voltage cap:", "", "| e_max V | best cm/s | mean cm/s | BL/s | f Hz |",
+                  + ("EPHE protocol, each repeat refined to a certified optimum," if fit.get("refined") else "EPHE protocol")
+                  + " per voltage cap:", "", "| e_max V | best cm/s | mean cm/s | BL/s | f Hz |",
                   "| --- | --- | --- | --- | --- |"]
         for g in fit["grid"]:
             lines.append(f"| {g['amplitude_max_V']:g} | {format_number(g['speed_cm_s'])} | {format_number(g['speed_cm_s_mean'])} | "

@@ -26,8 +26,107 @@ SCORECARD_HEADING = "## Claims scorecard"
 #: The heading of the efficiency section, after the scorecard (so the sections above the
 #: scorecard read as they did before either existed).
 EFFICIENCY_HEADING = "## Efficiency of the best gaits"
-#: The heading of the Strouhal and Reynolds numbers, the last section of summary.md.
+#: The heading of the Strouhal and Reynolds numbers.
 SWIMMING_NUMBERS_HEADING = "## Strouhal and Reynolds numbers of the best gaits"
+#: The heading of the certified optima, the last section of summary.md.
+OPTIMA_HEADING = "## Certified optima"
+
+
+def _percent(x) -> str:
+    """A spread or gain in per cent, to 0.01 % (a spread of 1e-5 % is 0.00 %, not 1e-05)."""
+    return "–" if x is None or not np.isfinite(x) else f"{x:.2f}"
+
+
+def _short_bounds(names) -> str:
+    """Active bounds in a table cell: ``e1–e3 cap, f top`` for the record's
+    ``amplitude_1=cap … frequency=band_top``."""
+    if not names:
+        return "none (interior)"
+    cap = [n.split("=")[0].split("_")[1] for n in names if n.endswith("=cap")]
+    zero = [n.split("=")[0].split("_")[1] for n in names if n.startswith("amplitude") and n.endswith("=0")]
+    parts = []
+    if cap:
+        parts.append(f"e{','.join(cap)} at cap")
+    if zero:
+        parts.append(f"e{','.join(zero)} = 0")
+    if "frequency=band_top" in names:
+        parts.append("f at band top")
+    if "frequency=band_bottom" in names:
+        parts.append("f at band bottom")
+    return "; ".join(parts)
+
+
+def bound_sentences(cases) -> list[str]:
+    """Where the optimum is set by an assumed bound rather than by the physics: the cases whose
+    best repeat's optimum has every amplitude at the voltage cap or the frequency at the band's top
+    (the paper states neither bound: docs/calibration.md), with the envelope multipliers
+    ∂U*/∂e_max and ∂U*/∂f_max that say how much a wider bound would give."""
+    S = [c["summary"] for c in cases]
+    rows = [(c, s) for c, s in zip(cases, S) if s.get("active_bounds") is not None]
+    if not rows:
+        return []
+    top = [(c, s) for c, s in rows if "frequency=band_top" in s["active_bounds"]]
+    all_cap = [(c, s) for c, s in rows
+               if sum(n.endswith("=cap") for n in s["active_bounds"]) == c["case"]["noa"]]
+    any_cap = [(c, s) for c, s in rows if any(n.endswith("=cap") for n in s["active_bounds"])]
+    out = []
+    if any_cap:
+        dc = np.array([value_or_nan(s.get("d_speed_d_cap_cm_s_per_V")) for _, s in any_cap])
+        out.append(f"The voltage cap holds the optimum in {len(any_cap)} of {len(rows)} cases (every amplitude at the "
+                   f"cap in {len(all_cap)}): there the speed is set by the assumed cap, not by the physics; ∂U*/∂e_max = "
+                   f"{format_number(np.nanmin(dc))}–{format_number(np.nanmax(dc))} cm/s per V (median "
+                   f"{format_number(np.nanmedian(dc))}).")
+    if top:
+        df = np.array([value_or_nan(s.get("d_speed_d_band_top_cm_s_per_Hz")) for _, s in top])
+        names = ", ".join(f"{c['case']['noa']}/{c['case']['hm']}/{c['case']['stiffness']}" for c, _ in top)
+        out.append(f"The band's top (the prototype's 2.5 Hz, an assumption) holds the optimum's frequency in {len(top)} "
+                   f"of {len(rows)} cases ({names}): ∂U*/∂f_max = {format_number(np.nanmin(df))}–"
+                   f"{format_number(np.nanmax(df))} cm/s per Hz (median {format_number(np.nanmedian(df))}), so a "
+                   "wider band would make them faster.")
+    else:
+        out.append("No case's optimum sits at the frequency band's top: the frequencies are set by the physics.")
+    return out
+
+
+def optima_markdown(cases) -> list[str]:
+    """The certified-optima section of summary.md: per case EPHE's speed and the refined one, the
+    repeats' spread before and after refinement, the certificate (KKT residual, active bounds) and
+    the envelope multipliers; then which optima are set by assumed bounds (:func:`bound_sentences`)."""
+    lines = [OPTIMA_HEADING, ""]
+    S = [c["summary"] for c in cases]
+    if not any(s.get("certified") is not None for s in S):
+        return lines + ["Not refined: these speeds are EPHE's final mean gaits (the sweep ran with --no-refine, or the "
+                        "folder predates the refinement). Rerun without --no-refine, into another folder, to certify "
+                        "the optima (docs/ephe.md, Certified optima).", ""]
+    ephe_best = np.array([value_or_nan(s.get("ephe_speed_cm_s")) for s in S])
+    best = np.array([value_or_nan(s.get("speed_cm_s")) for s in S])
+    gain = (best - ephe_best) / ephe_best * 100
+    before = np.array([value_or_nan(s.get("ephe_spread_percent")) for s in S])
+    after = np.array([value_or_nan(s.get("spread_percent")) for s in S])
+    certified = sum(bool(s.get("certified")) for s in S)
+    tol = next((rp["refinement"]["tol"] for c in cases for rp in c["repeats"] if rp.get("refinement")), None)
+    gi = int(np.nanargmax(gain)) if np.any(np.isfinite(gain)) else 0
+    lines += [f"Each repeat's final EPHE mean gait is refined by projected quasi-Newton ascent with the simulator's "
+              f"gradient in the gait box (amplitudes in [0, cap], frequency in the band) until the KKT residual — the "
+              f"norm of the projected gradient, m/s per full range of each coordinate — is ≤ {format_number(tol)} "
+              f"(docs/ephe.md, Certified optima). The best repeat's optimum is certified in {certified} of {len(S)} "
+              f"cases. Refinement raises the best speed by a median {_percent(float(np.nanmedian(gain)))} % (up to "
+              f"{_percent(float(np.nanmax(gain)))} %, {cases[gi]['case']['noa']}/{cases[gi]['case']['hm']}/"
+              f"{cases[gi]['case']['stiffness']}) and cuts the repeat-to-repeat spread (sd/mean of the repeats' speeds) "
+              f"from a median {_percent(float(np.nanmedian(before)))} % (max {_percent(float(np.nanmax(before)))} %) "
+              f"to {_percent(float(np.nanmedian(after)))} % (max {_percent(float(np.nanmax(after)))} %); "
+              "a spread left after refinement is repeats that end on different local optima.", ""]
+    for sentence in bound_sentences(cases):
+        lines += [sentence, ""]
+    lines += ["| NoA | K̂b | HM | EPHE cm/s | refined cm/s | gain % | spread % EPHE → refined | residual | active bounds | "
+              "∂U*/∂e_max cm/s/V | ∂U*/∂f_max cm/s/Hz |", "| " + " | ".join(["---"] * 11) + " |"]
+    for c, s, g, b, a in zip(cases, S, gain, before, after):
+        lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | "
+                     f"{format_number(s.get('ephe_speed_cm_s'))} | {format_number(s.get('speed_cm_s'))} | {_percent(g)} | "
+                     f"{_percent(b)} → {_percent(a)} | {format_number(s.get('residual'), 2)}"
+                     f"{'' if s.get('certified') else ' (not certified)'} | {_short_bounds(s.get('active_bounds'))} | "
+                     f"{format_number(s.get('d_speed_d_cap_cm_s_per_V'))} | {format_number(s.get('d_speed_d_band_top_cm_s_per_Hz'))} |")
+    return lines + [""]
 
 
 def load_cases(out) -> list:
@@ -114,7 +213,7 @@ def write_figures(out, cases, card=None) -> list:
 
 
 #: Row colours of the scorecard figure, by verdict.
-VERDICT_COLOURS = {"reproduced": "#9fd89f", "partly": "#f6d98b", "not": "#f2a0a0", "n/a": "#d9d9d9"}
+VERDICT_COLOURS = {"reproduced": "#9fd89f", "partly": "#f6d98b", "not": "#f2a0a0", "noise": "#b9d3f0", "n/a": "#d9d9d9"}
 
 
 def scorecard_figure(card):
@@ -163,7 +262,10 @@ def summary_markdown(out, cases, card=None) -> str:
                   f"reward on the last {settings.get('window')} s; R = {settings.get('resistance')} Ω, "
                   f"e ≤ {settings.get('amplitude_max')} V, "
                   f"f ∈ [{settings.get('frequency_min')}, {settings.get('frequency_max')}] Hz; seed {settings.get('seed')}.", ""]
-    lines += ["Speeds are those of the final EPHE mean gait of the best repeat per case.", "",
+    refined = any(s.get("certified") is not None for s in S)
+    lines += [("Speeds are those of the best repeat's optimum per case: its final EPHE mean gait refined to a certified "
+               f"local optimum with the simulator's gradient (section {OPTIMA_HEADING[3:]!r}, with EPHE's own speeds)."
+               if refined else "Speeds are those of the final EPHE mean gait of the best repeat per case."), "",
               "## Headline numbers", "", "| quantity | this sweep | paper |", "| --- | --- | --- |"]
     if np.any(np.isfinite(speeds)):
         fi, si = int(np.nanargmax(speeds)), int(np.nanargmin(speeds))
@@ -216,6 +318,7 @@ def summary_markdown(out, cases, card=None) -> str:
     lines += markdown_table(card) + [""]
     lines += efficiency_markdown(cases)
     lines += swimming_numbers_markdown(cases)
+    lines += optima_markdown(cases)
     return "\n".join(lines)
 
 

@@ -11,8 +11,11 @@ Only what the records hold is used — each case's ``summary`` and the ``analysi
 repeat; nothing is simulated.  A diverged case (speed ``None``, balancing ``None``, analysis
 ``{"diverged": True}``) counts as missing; it never raises.
 
-A claim is split into parts; each part is graded ``"pass"``, ``"near"``, ``"fail"`` or ``"n/a"``
-(the cases it needs are missing), and the claim's verdict is ``"reproduced"`` (every graded part
+A claim is split into parts; each part is graded ``"pass"``, ``"near"``, ``"fail"``, ``"n/a"``
+(the cases it needs are missing) or ``"noise"`` (within search noise: the parts that compare
+optimised speeds — C2, C3, C7 — are graded again with every speed moved within its case's search
+noise, ±:data:`NOISE_SIGMAS` × the sd of its repeats' speeds, and when that can change the grade
+the part says so instead of counting as a pass or fail), and the claim's verdict is ``"reproduced"`` (every graded part
 passes), ``"not"`` (every graded part fails), ``"partly"`` (anything between) or ``"n/a"`` (no part
 could be graded).  The thresholds are the constants below; docs/scorecard.md says why each is what
 it is.
@@ -29,7 +32,14 @@ from ..presentation.style import format_number
 
 FORMAT_VERSION = 1
 CLAIMS = ("C1", "C2", "C3", "C4", "C5", "C6", "C7", "C8")
-VERDICTS = ("reproduced", "partly", "not", "n/a")
+#: a part whose grade the search's noise can change is graded this, and counts neither way; a claim
+#: all of whose graded parts are within the noise has this verdict
+NOISE = "noise"
+VERDICTS = ("reproduced", "partly", "not", NOISE, "n/a")
+#: how far a case's speed can move by the search's noise: this many sd of its repeats' speeds
+#: (two sd: the difference of two speeds each that noisy is then ±2√2 sd at most, ~95 % of it for
+#: normal noise)
+NOISE_SIGMAS = 2.0
 
 # A statement the paper makes "for every HM and stiffness" / "in all cases" holds when it holds in
 # ≥ 5/6 of the cases or groups (room for one or two of 12 flipped by optimiser noise); a tendency
@@ -134,10 +144,11 @@ def grade_at_most(value, pass_at: float, near_at: float) -> str:
 
 
 def verdict(grades) -> str:
-    """The claim's verdict from its parts' grades (docs/scorecard.md, "How a verdict is formed")."""
-    graded = [g for g in grades if g != "n/a"]
+    """The claim's verdict from its parts' grades (docs/scorecard.md, "How a verdict is formed");
+    parts within search noise count neither way."""
+    graded = [g for g in grades if g not in ("n/a", NOISE)]
     if not graded:
-        return "n/a"
+        return NOISE if NOISE in grades else "n/a"
     if all(g == "pass" for g in graded):
         return "reproduced"
     if all(g == "fail" for g in graded):
@@ -147,6 +158,30 @@ def verdict(grades) -> str:
 
 def _part(name, value, grade, rule):
     return {"part": name, "value": value, "grade": grade, "rule": rule}
+
+
+def _noisy_part(name, value, grades, rule):
+    """A part graded at the two ends of the search noise (``grades``: the grades the speeds moved
+    to either end give, the measured one among them): its grade when they agree, else
+    :data:`NOISE`, with the grades it could take."""
+    grades = list(dict.fromkeys(grades))  # distinct, in order (the measured grade first)
+    part = _part(name, value, grades[0] if len(grades) == 1 else NOISE,
+                 rule + f"; {NOISE} when moving each speed by ±{NOISE_SIGMAS:g} sd of its repeats can change the grade")
+    if len(grades) > 1:
+        part["grades_within_noise"] = grades
+    return part
+
+
+def _speed_noise(c, key="speed_cm_s"):
+    """How far the case's speed (``key``: cm/s or BL/s) can move by the search's noise:
+    :data:`NOISE_SIGMAS` × the sd of its repeats' speeds (0 when not recorded)."""
+    sd = _num(_summary(c).get("speed_cm_s_std"))
+    if sd is None:
+        return 0.0
+    if key == "speed_BL_s":
+        cm, bl = _num(_summary(c).get("speed_cm_s")), _num(_summary(c).get("speed_BL_s"))
+        sd = sd * bl / cm if cm and bl is not None else 0.0
+    return NOISE_SIGMAS * sd
 
 
 def _fraction_part(name, k, n, what):
@@ -264,18 +299,35 @@ def claim_c1(cases) -> dict:
 # ---- C2: speed vs NoA ----------------------------------------------------------------------------
 
 
+def _monotone(pts, key_index, rising):
+    """Whether the values at ``key_index`` of ``pts`` (sorted by NoA; each (noa, cm/s, BL/s,
+    noise cm/s, noise BL/s)) rise (``rising``) or fall with NoA, and whether some step between
+    neighbours is smaller than their noise (the outcome could flip)."""
+    holds, unsure = True, False
+    for a, b in zip(pts, pts[1:]):
+        d = b[key_index] - a[key_index]
+        holds &= d > 0 if rising else d < 0
+        unsure |= abs(d) <= math.hypot(a[key_index + 2], b[key_index + 2])
+    return holds, unsure
+
+
 def claim_c2(cases) -> dict:
     """C2: cm/s rises with NoA and BL/s falls with NoA in every (HM, stiffness) group (Sec. III-A)."""
     rises = falls = n = 0
+    rises_unsure = falls_unsure = 0  # groups whose outcome a difference within the noise decides
     for _, sel in _groups(cases, ("hm", "stiffness")).items():
-        pts = [(_case(c).get("noa"), _num(_summary(c).get("speed_cm_s")), _num(_summary(c).get("speed_BL_s")))
-               for c in sel]
+        pts = [(_case(c).get("noa"), _num(_summary(c).get("speed_cm_s")), _num(_summary(c).get("speed_BL_s")),
+                _speed_noise(c), _speed_noise(c, "speed_BL_s")) for c in sel]
         pts = sorted((p for p in pts if p[1] is not None and p[2] is not None), key=lambda p: p[0])
         if len({p[0] for p in pts}) < 2:
             continue
         n += 1
-        rises += all(b[1] > a[1] for a, b in zip(pts, pts[1:]))
-        falls += all(b[2] < a[2] for a, b in zip(pts, pts[1:]))
+        r, r_unsure = _monotone(pts, 1, True)
+        f, f_unsure = _monotone(pts, 2, False)
+        rises += r
+        falls += f
+        rises_unsure += r_unsure
+        falls_unsure += f_unsure
     by_noa = {}
     for c in cases:
         v = _num(_summary(c).get("speed_BL_s")), _num(_summary(c).get("speed_cm_s"))
@@ -284,15 +336,31 @@ def claim_c2(cases) -> dict:
     noas = sorted(by_noa)
     mean_bl = {str(k): statistics.fmean(v[0] for v in by_noa[k]) for k in noas}
     mean_cm = {str(k): statistics.fmean(v[1] for v in by_noa[k]) for k in noas}
-    parts = [_fraction_part("cm/s rises", rises, n, "(HM, stiffness) groups where cm/s increases with NoA"),
-             _fraction_part("BL/s falls", falls, n, "(HM, stiffness) groups where BL/s decreases with NoA")]
+
+    def fraction(name, k, unsure, what):
+        # the unsure groups could go either way: the grade at k − unsure (all those that hold flip)
+        # and at k + unsure (all those that fail flip), bounded by 0..n
+        rule = f"{name}: fraction of {what}; pass ≥ {FRACTION_PASS:.3g}, near ≥ {FRACTION_NEAR:.3g}"
+        grades = [grade_fraction(k, n), grade_fraction(max(0, k - unsure), n), grade_fraction(min(n, k + unsure), n)]
+        part = _noisy_part(name, [k, n], grades, rule)
+        part["groups_within_noise"] = unsure
+        return part
+
+    parts = [fraction("cm/s rises", rises, rises_unsure, "(HM, stiffness) groups where cm/s increases with NoA"),
+             fraction("BL/s falls", falls, falls_unsure, "(HM, stiffness) groups where BL/s decreases with NoA")]
     measured = {"groups": n, "cm_s_rises": rises, "BL_s_falls": falls, "mean_BL_s_by_noa": mean_bl,
-                "mean_cm_s_by_noa": mean_cm}
+                "mean_cm_s_by_noa": mean_cm, "groups_within_noise": {"cm_s": rises_unsure, "BL_s": falls_unsure}}
     text = (f"cm/s rises {_frac(rises, n)}; BL/s falls {_frac(falls, n)} (mean BL/s NoA "
             + "/".join(str(k) for k in noas) + " = " + "/".join(f"{mean_bl[str(k)]:.2f}" for k in noas) + ")"
-            if n else "needs ≥ 2 NoA values")
+            + _noise_note(parts) if n else "needs ≥ 2 NoA values")
     return _claim("C2", {"cm_s": "rises with NoA", "BL_s": "falls with NoA", "groups": "every HM and stiffness"},
                   measured, parts, text)
+
+
+def _noise_note(parts) -> str:
+    """``; <part> within search noise`` for the parts graded :data:`NOISE` ('' when none is)."""
+    noisy = [p["part"] for p in parts if p["grade"] == NOISE]
+    return f"; {', '.join(noisy)} within search noise" if noisy else ""
 
 
 # ---- C3: fastest and slowest case ----------------------------------------------------------------
@@ -315,27 +383,45 @@ def claim_c3(cases) -> dict:
     for tag, pick, worse in (("fastest", max, lambda a, b: a >= (1 - RANK_TIE) * b),
                              ("slowest", min, lambda a, b: a <= (1 + RANK_TIE) * b)):
         p = PAPER[tag]
-        ext = pick(speeds, key=lambda cv: cv[1]) if speeds else None
         hit = named[tag]
+
+        def grade(moved):
+            """The part's grade with the paper's case at speed ``moved``, the others as measured."""
+            field = [(c, moved if c is hit[0] else v) for c, v in speeds]
+            ext = pick(field, key=lambda cv: cv[1])
+            if ext[0] is hit[0]:
+                return "pass"
+            return "near" if worse(moved, ext[1]) else "fail"
+
+        ext = pick(speeds, key=lambda cv: cv[1]) if speeds else None
+        rule = (f"{tag} case: pass if it is {p['noa']}/{p['hm']}/{p['stiffness']}, near if that case is "
+                f"within {RANK_TIE:.0%} of the {tag} speed")
         if ext is None or hit is None:
-            g = "n/a"
-        elif hit[0] is ext[0]:
-            g = "pass"
+            parts.append(_part(f"{tag} case", _label(ext[0]) if ext else None, "n/a", rule))
         else:
-            g = "near" if worse(hit[1], ext[1]) else "fail"
-        parts.append(_part(f"{tag} case", _label(ext[0]) if ext else None, g,
-                           f"{tag} case: pass if it is {p['noa']}/{p['hm']}/{p['stiffness']}, near if that case is "
-                           f"within {RANK_TIE:.0%} of the {tag} speed"))
+            # the paper's case moved within its noise and the other cases within theirs: the rank is
+            # decided by the difference to the nearest rival, so moving the paper's case by both
+            # noises (added in quadrature) covers either moving
+            rivals = [(c, v) for c, v in speeds if c is not hit[0]]
+            rival = pick(rivals, key=lambda cv: cv[1]) if rivals else None
+            spread = math.hypot(_speed_noise(hit[0]), _speed_noise(rival[0]) if rival else 0.0)
+            parts.append(_noisy_part(f"{tag} case", _label(ext[0]),
+                                     [grade(hit[1]), grade(hit[1] - spread), grade(hit[1] + spread)], rule))
         measured[tag] = ({"case": _label(ext[0]), "speed_cm_s": ext[1],
                           "speed_BL_s": _num(_summary(ext[0]).get("speed_BL_s"))} if ext else None)
         measured[f"paper_{tag}_case"] = ({"case": _label(hit[0]), "speed_cm_s": hit[1],
                                           "speed_BL_s": _num(_summary(hit[0]).get("speed_BL_s"))} if hit else None)
     ps = PAPER["slowest"]["speed_cm_s"]
     err = abs(named["slowest"][1] / ps - 1) if named["slowest"] else None
-    parts.append(_part("slowest speed", err, grade_at_most(err, SPEED_PASS, SPEED_NEAR),
-                       f"slowest speed: relative error of the paper's slowest case vs {ps:g} cm/s; "
-                       f"pass ≤ {SPEED_PASS:g}, near ≤ {SPEED_NEAR:g} "
-                       "(the fastest case's speed is fitted: not graded)"))
+    rule = (f"slowest speed: relative error of the paper's slowest case vs {ps:g} cm/s; "
+            f"pass ≤ {SPEED_PASS:g}, near ≤ {SPEED_NEAR:g} (the fastest case's speed is fitted: not graded)")
+    if err is None:
+        parts.append(_part("slowest speed", err, "n/a", rule))
+    else:
+        u, du = named["slowest"][1], _speed_noise(named["slowest"][0])
+        ends = [abs(v / ps - 1) for v in (u - du, u + du)] + ([0.0] if u - du <= ps <= u + du else [])
+        parts.append(_noisy_part("slowest speed", err, [grade_at_most(e, SPEED_PASS, SPEED_NEAR) for e in [err, *ends]],
+                                 rule))
     measured["paper_slowest_speed_error"] = err
 
     def txt(d):
@@ -343,7 +429,7 @@ def claim_c3(cases) -> dict:
 
     text = (f"fastest {txt(measured['fastest'])}, slowest {txt(measured['slowest'])} cm/s; the paper's cases "
             f"{_g((measured['paper_fastest_case'] or {}).get('speed_cm_s'))} (fitted) and "
-            f"{_g((measured['paper_slowest_case'] or {}).get('speed_cm_s'))} cm/s")
+            f"{_g((measured['paper_slowest_case'] or {}).get('speed_cm_s'))} cm/s" + _noise_note(parts))
     return _claim("C3", {"fastest": dict(PAPER["fastest"]), "slowest": dict(PAPER["slowest"])}, measured, parts, text)
 
 
@@ -513,14 +599,22 @@ def claim_c6(cases) -> dict:
 def claim_c7(cases) -> dict:
     """C7: speed depends only weakly on stiffness (Sec. IV): median over (NoA, HM) groups of max/min − 1."""
     effects, lh = [], []
+    effects_low, effects_high = [], []  # each group's effect with its speeds moved within their noise
     low_fastest = n_low = 0
     for _, sel in _groups(cases, ("noa", "hm")).items():
         v = {_case(c).get("stiffness"): _num(_summary(c).get("speed_cm_s")) for c in sel}
+        noise = {_case(c).get("stiffness"): _speed_noise(c) for c in sel}
         v = {k: x for k, x in v.items() if x is not None}
         if len(v) < 2:
             continue
         lo, hi = min(v.values()), max(v.values())
         effects.append(hi / lo - 1 if lo > 0 else math.inf)
+        # smallest: every speed moved towards the group's middle; largest: the extremes apart
+        moved_lo = [x + noise[k] if x < (lo + hi) / 2 else x - noise[k] for k, x in v.items()]
+        lo2, hi2 = min(moved_lo), max(moved_lo)
+        effects_low.append(max(0.0, hi2 / lo2 - 1) if lo2 > 0 else math.inf)
+        lo3, hi3 = min(x - noise[k] for k, x in v.items()), max(x + noise[k] for k, x in v.items())
+        effects_high.append(hi3 / lo3 - 1 if lo3 > 0 else math.inf)
         if "L" in v:
             n_low += 1
             low_fastest += v["L"] == hi
@@ -531,16 +625,23 @@ def claim_c7(cases) -> dict:
     g = grade_at_most(med, STIFFNESS_EFFECT_PASS, STIFFNESS_EFFECT_NEAR)
     if effects and med is None:
         g = "fail"
-    parts = [_part("weak dependence", med, g,
-                   "weak dependence: median over (NoA, HM) groups of max/min speed over stiffness − 1; "
-                   f"pass ≤ {STIFFNESS_EFFECT_PASS:g}, near ≤ {STIFFNESS_EFFECT_NEAR:g}")]
+    rule = ("weak dependence: median over (NoA, HM) groups of max/min speed over stiffness − 1; "
+            f"pass ≤ {STIFFNESS_EFFECT_PASS:g}, near ≤ {STIFFNESS_EFFECT_NEAR:g}")
+    if med is None:
+        parts = [_part("weak dependence", med, g, rule)]
+    else:
+        ends = [statistics.median(e) for e in (effects_low, effects_high)]
+        parts = [_noisy_part("weak dependence", med, [g] + [grade_at_most(e if math.isfinite(e) else None,
+                                                                           STIFFNESS_EFFECT_PASS, STIFFNESS_EFFECT_NEAR)
+                                                             if math.isfinite(e) else "fail" for e in ends], rule)]
     finite = [e for e in effects if math.isfinite(e)]
     measured = {"groups": len(effects), "effect_median": med, "effect_max": max(finite) if finite else None,
                 "low_fastest": [low_fastest, n_low], "L_over_H_min": min(lh) if lh else None,
                 "L_over_H_max": max(lh) if lh else None}
     text = (f"max/min over stiffness − 1: median {_g(med, 2)} (max {_g(measured['effect_max'], 2)}); "
             f"L fastest {_frac(low_fastest, n_low)}"
-            + (f", L/H {min(lh):.2f}–{max(lh):.2f}" if lh else "") if effects else "needs ≥ 2 stiffnesses")
+            + (f", L/H {min(lh):.2f}–{max(lh):.2f}" if lh else "") + _noise_note(parts)
+            if effects else "needs ≥ 2 stiffnesses")
     return _claim("C7", {"stiffness_effect": "weak"}, measured, parts, text)
 
 
@@ -618,6 +719,7 @@ def scorecard(cases) -> dict:
     cases = list(cases)
     claims = {cid: _CLAIM_FUNCS[cid](cases) for cid in CLAIMS}
     counts = {v: sum(c["verdict"] == v for c in claims.values()) for v in VERDICTS}
+    counts["parts_within_noise"] = sum(p["grade"] == NOISE for c in claims.values() for p in c["parts"])
     return {
         "format": FORMAT_VERSION,
         "cases": len(cases),
@@ -632,7 +734,10 @@ def scorecard(cases) -> dict:
 def summary_line(counts) -> str:
     """"N of 8 reproduced, M partly" (with the n/a count when there are any)."""
     line = f"{counts['reproduced']} of {len(CLAIMS)} reproduced, {counts['partly']} partly"
-    return line + (f" ({counts['n/a']} n/a)" if counts.get("n/a") else "")
+    line += f", {counts[NOISE]} within search noise" if counts.get(NOISE) else ""
+    line += f" ({counts['n/a']} n/a)" if counts.get("n/a") else ""
+    noisy = counts.get("parts_within_noise", 0)
+    return line + (f"; {noisy} graded part{'s' if noisy != 1 else ''} within search noise" if noisy else "")
 
 
 def verdict_text(claim: dict) -> str:

@@ -4,9 +4,11 @@ of the 36-case sweep to R, the cap and the frequency band (docs/calibration.md).
 from __future__ import annotations
 
 import argparse
+import dataclasses
 
 from . import UsageError
 from .arguments import VOLTAGE_CAP_RANGE, path_type, voltage_caps_type
+from .study_args import add_refine_arg
 
 
 def register(subparsers):
@@ -27,6 +29,7 @@ def register(subparsers):
                    "mubot_jax.campaign.calibration.FIT_GRID_V, 2,2.5,3,3.5,4,5)")
     p.add_argument("--quick", action="store_true", help=argparse.SUPPRESS)  # smoke test: tiny sweeps, NoA 2 fit
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    add_refine_arg(p)
     p.set_defaults(func=run)
 
 
@@ -42,6 +45,8 @@ def run(args) -> int:
         base = SweepSettings(noa=(2,), stiffness=("H",), hm=("HM-2", "HM-4"), repeats=1, updates=2, rollouts=6,
                              elite=3, duration=0.6, window=0.3)
         case = (2, "H", "HM-4")
+    if args.refine is not None:
+        base = dataclasses.replace(base, refine=args.refine)
     res = run_calibration(base, args.out, fit=not args.skip_fit, sensitivity=not args.skip_sensitivity, grid=grid,
                           case=case, target_cm_s=target, progress=not args.no_progress)
     fit = res["fit"]

@@ -31,7 +31,7 @@ def register(subparsers) -> None:
                     "(pareto.json) and a figure (pareto.png).",
     )
     add_model_args(p)
-    add_protocol_args(p, PARETO_PROTOCOL, repeats=False)
+    add_protocol_args(p, PARETO_PROTOCOL, repeats=False, refine=False)
     p.add_argument("--weights", type=power_weights_type, default=list(d.PARETO_WEIGHTS),
                    help=f"power weights w, (m/s)/W, comma list of numbers in 0..{d.MAX_POWER_WEIGHT:g} "
                         f"(default {','.join(f'{w:g}' for w in d.PARETO_WEIGHTS)})")

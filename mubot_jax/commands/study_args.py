@@ -14,6 +14,8 @@ one, or the Pareto front's small budget), so the defaults are defined once, in
 
 from __future__ import annotations
 
+import argparse
+
 from .. import defaults as _d
 from ..study.settings import ModelOptions, SearchProtocol
 from .arguments import float_pair, seed_type
@@ -49,21 +51,34 @@ def bounds_from_args(args) -> dict:
     return fields
 
 
-def add_protocol_args(parser, base: SearchProtocol = SearchProtocol(), *, repeats: bool = True) -> None:
+def add_refine_arg(parser, default: bool = True) -> None:
+    """Add ``--refine`` / ``--no-refine``: the gradient refinement of every search's final gait to a
+    certified optimum (SearchProtocol.refine; docs/ephe.md, Certified optima)."""
+    parser.add_argument("--refine", action=argparse.BooleanOptionalAction, default=None,
+                        help="after EPHE, refine each search's gait to a certified local optimum with the "
+                        "simulator's gradient and report that optimum; --no-refine reproduces the EPHE-only "
+                        f"study (default {'on, off in the quick smoke preset' if default else 'off'})")
+
+
+def add_protocol_args(parser, base: SearchProtocol = SearchProtocol(), *, repeats: bool = True,
+                      refine: bool = True) -> None:
     """Add the search-protocol group; the defaults shown are ``base``'s.  ``repeats=False`` leaves
-    ``--repeats`` out (a command with one search per weight or start)."""
+    ``--repeats`` out (a command with one search per weight or start); ``refine=False`` leaves
+    ``--refine`` out (a command whose searches are not refined)."""
     g = parser.add_argument_group("search protocol (EPHE, Eq. 16-17; the paper's unless changed)")
     for dest, (flag, kind, text) in _PROTOCOL_FLAGS.items():
         if dest == "repeats" and not repeats:
             continue
         g.add_argument(flag, dest=dest, type=kind, default=None, help=f"{text} (default {getattr(base, dest):g})")
     add_bounds_args(g)
+    if refine:
+        add_refine_arg(g, base.refine)
 
 
 def protocol_from_args(args, base: SearchProtocol = SearchProtocol()) -> SearchProtocol:
     """``base`` with the protocol flags given on the command line (the M/2 elite rule of
     :meth:`~mubot_jax.study.settings.SearchProtocol.from_fields`); ValueError naming a bad field."""
-    fields = {k: getattr(args, k) for k in _PROTOCOL_FLAGS if getattr(args, k, None) is not None}
+    fields = {k: getattr(args, k) for k in (*_PROTOCOL_FLAGS, "refine") if getattr(args, k, None) is not None}
     return SearchProtocol.from_fields(base, **fields, **bounds_from_args(args))
 
 

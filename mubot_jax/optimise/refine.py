@@ -58,14 +58,28 @@ projection onto the box (a clip per coordinate; phases unclipped), λ = 1 first:
    of four stopped there at 1.3e-4–7.2e-4 m/s per scaled unit, so certificates at ``tol`` = 1e-4
    need float64 (``jax_enable_x64``), where all four converged in 15–27 steps (20–28 swims).
 
-Every trial is evaluated *with* its gradient, in one call of the batched adjoint
-(:func:`~mubot_jax.physics.gradients.batch_reward_and_grad`) for all B searches: an accepted trial
-is the next base point, its gradient already known, so an accepted step costs one gradient
-evaluation and a rejected one one more.  (Forward-only trials would need a second compiled kernel
-and a second call per step; docs/gradients.md for the cost of one gradient, 2–3 forward swims at
-NoA 4 for one swimmer.)  The B searches advance in lock step, one batched call per iteration, each
-with its own direction and step; a search that has stopped keeps its lane (re-evaluated at its
-point, so one kernel of batch B serves the whole run) until the last one stops.
+Tolerance.  The default ``tol`` follows the float dtype (:func:`default_tol`): 1e-4 in float64,
+1e-3 in float32 (:data:`FLOAT32_TOL`).  What a residual r promises: near a maximum whose curvature
+along the free coordinates is κ (m/s per scaled unit², of the order of U itself — the speed changes
+by its own size over a full range), the gain still available is about r²/(2κ); at r = 1e-3 and
+U ≈ κ ≈ 0.1 m/s that is 5e-6 m/s, 0.005 % of the speed, far below the repeat-to-repeat spread the
+certificate is there to remove.  1e-3 is also several times the float32 floor above (1.3e-4–7.2e-4),
+so a float32 search reaches it instead of ending in the rounding (the default sweep's searches:
+docs/ephe.md, Certified optima).
+
+Every trial is evaluated *with* its gradient, in one batched call for all B searches
+(:func:`~mubot_jax.physics.gradients.batch_reward_and_gait_grad`): an accepted trial is the next
+base point, its gradient already known, so an accepted step costs one gradient evaluation and a
+rejected one one more.  (Forward-only trials would need a second compiled kernel and a second call
+per step.)  ``gradient=`` picks how the gradient is computed: ``"forward"`` (default; forward mode,
+2·NoA tangents through one scan) or ``"adjoint"`` (the batched adjoint of
+:func:`~mubot_jax.physics.gradients.batch_reward_and_grad`).  Both are the exact derivative of the
+discrete swim; forward mode compiles several times faster, which is what a study that refines
+once per NoA group pays (``python benchmarks/grad_cost.py --batch 36 --variants
+forward,adjoint,gait-forward``, docs/gradients.md).  The B
+searches advance in lock step, one batched call per iteration, each with its own direction and
+step; a search that has stopped keeps its lane (re-evaluated at its point, so one kernel of batch
+B serves the whole run) until the last one stops.
 
 KKT residual (the optimality test), in the scaled coordinates: the norm of the projected gradient,
 whose component is g_i for a free coordinate, max(g_i, 0) for one at its lower bound (only an
@@ -103,12 +117,14 @@ import numpy as np
 from ..checks import check_count
 from ..physics.adjoint import BatchedAdjoint, ReverseMode
 from ..physics.gait import Gait, gait_to_dict
-from ..physics.gradients import batch_reward_and_grad
+from ..physics.gradients import GRADIENT_MODES, batch_reward_and_gait_grad
 from ..physics.model import Model
 from ..physics.rollout import SimOptions, check_batch
 from . import ephe
 
-DEFAULT_TOL = 1e-4  #: KKT residual to stop at, m/s per scaled unit (full cap, band or cycle)
+DEFAULT_TOL = 1e-4  #: KKT residual to stop at in float64, m/s per scaled unit (full cap, band or cycle)
+#: the same in float32, the library's default dtype: 10x its rounding floor (module docstring, Tolerance)
+FLOAT32_TOL = 1e-3
 DEFAULT_MAX_STEPS = 50  #: accepted steps per search at most
 DEFAULT_MAX_BACKTRACKS = 8  #: line-search shrinks in a row before a search gives up
 INITIAL_STEP = 0.05  #: length of the first step, scaled units (5 % of the cap / band, 0.05 cycle)
@@ -154,7 +170,8 @@ class RefineResult:
       d_speed_d_band_top: (B,) ∂U*/∂f_max = ∂U/∂f if f is at the band top, else 0; m/s per Hz.
       d_speed_d_band_bottom: (B,) ∂U*/∂f_min = ∂U/∂f if f is at the band bottom, else 0; m/s per Hz.
       amplitude_max, frequency_min, frequency_max: (B,) the box of each search (V, Hz).
-      method: the direction used, ``"bfgs"`` or ``"spg"``.
+      method: the direction used, ``"bfgs"`` or ``"spg"``.  gradient: how the gradients were
+        computed, ``"forward"`` or ``"adjoint"``.
     """
 
     start_reward: np.ndarray
@@ -180,6 +197,7 @@ class RefineResult:
     frequency_min: np.ndarray
     frequency_max: np.ndarray
     method: str
+    gradient: str = "forward"
 
     def __len__(self) -> int:
         return int(np.shape(self.reward)[0])
@@ -263,6 +281,12 @@ def active_bounds(x, lo, hi) -> tuple:
     return tuple(out)
 
 
+def default_tol() -> float:
+    """The KKT tolerance of the default float dtype: :data:`DEFAULT_TOL` in float64,
+    :data:`FLOAT32_TOL` in float32 (module docstring, Tolerance)."""
+    return DEFAULT_TOL if jnp.result_type(float) == jnp.float64 else FLOAT32_TOL
+
+
 def _per_search(name: str, value, default: float, batch: int) -> np.ndarray:
     v = np.asarray(default if value is None else value, dtype=float)
     if v.ndim == 0:
@@ -283,18 +307,19 @@ def _check_positive(name: str, value, upper: float = math.inf) -> float:
 # ---- the search ----------------------------------------------------------------------------------
 
 
-def _evaluate(model, x, options, reverse, shard):
+def _evaluate(model, x, options, gradient, reverse, shard):
     """Rewards (B,) and physical gradients (B, 2·NoA) at γ ``x`` (B, 2·NoA): one batched call."""
-    v, _, gg = batch_reward_and_grad(model, _gait(x), options, reverse=reverse, shard=shard)
+    v, gg = batch_reward_and_gait_grad(model, _gait(x), options, mode=gradient, reverse=reverse, shard=shard)
     return np.array(v, dtype=float), _vector(gg)  # writable copies (the search updates them in place)
 
 
 def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
                  config: ephe.EPHEConfig | None = None, *, max_steps: int = DEFAULT_MAX_STEPS,
-                 tol: float = DEFAULT_TOL, max_backtracks: int = DEFAULT_MAX_BACKTRACKS,
+                 tol: float | None = None, max_backtracks: int = DEFAULT_MAX_BACKTRACKS,
                  initial_step: float = INITIAL_STEP, max_step: float = MAX_STEP, armijo: float = ARMIJO,
                  method: str = "bfgs", amplitude_max=None, frequency_min=None, frequency_max=None,
-                 project: bool = True, reverse: ReverseMode = BatchedAdjoint(), shard: bool = True) -> RefineResult:
+                 project: bool = True, gradient: str = "forward", reverse: ReverseMode = BatchedAdjoint(),
+                 shard: bool = True, on_call=None) -> RefineResult:
     """Refine B starting gaits to certified local optima of the reward in the gait box.
 
     Projected ascent (quasi-Newton or spectral projected gradient directions) with an Armijo
@@ -311,7 +336,8 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
       config: the :class:`~mubot_jax.optimise.ephe.EPHEConfig` whose bounds make the box
         (``amplitude_max`` V, ``frequency_min``, ``frequency_max`` Hz); default ``EPHEConfig(noa)``.
       max_steps: accepted steps per search at most (0: evaluate and certify the starts only).
-      tol: KKT residual (m/s per scaled unit) at which a search has converged, > 0.
+      tol: KKT residual (m/s per scaled unit) at which a search has converged, > 0; default
+        :func:`default_tol` (:data:`DEFAULT_TOL` in float64, :data:`FLOAT32_TOL` in float32).
       max_backtracks: line-search shrinks in a row before a search stops (status "line_search").
       initial_step: length of each search's first step, scaled units.  max_step: the longest step
         (|p|, scaled units).  armijo: σ of the sufficient increase, in (0, 1).
@@ -320,7 +346,11 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
       amplitude_max, frequency_min, frequency_max: per-search bounds overriding ``config``'s (a
         number or (B,)), e.g. a cap per search to measure U*(e_max) in one run.
       project: project a start outside the box onto it (default) or raise ``ValueError``.
-      reverse, shard: passed to ``batch_reward_and_grad``.
+      gradient: ``"forward"`` (forward mode, default) or ``"adjoint"``: how each gradient is
+        computed (module docstring); ``reverse``: the adjoint's reverse mode.  shard: split each
+        batch over the local devices.
+      on_call: called as ``on_call(calls, running)`` after every batched call (the calls made so
+        far, the searches still running): progress for a caller's bar.
 
     Returns:
       A :class:`RefineResult`.  ``ValueError`` (one line) for a bad argument: tol ≤ 0, a NoA that
@@ -344,12 +374,14 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     batch = check_batch(model, gaits)
     max_steps = check_count("max_steps", max_steps, 0)
     max_backtracks = check_count("max_backtracks", max_backtracks, 1)
-    tol = _check_positive("tol", tol)
+    tol = default_tol() if tol is None else _check_positive("tol", tol)
     initial_step = _check_positive("initial_step", initial_step)
     max_step = _check_positive("max_step", max_step)
     armijo = _check_positive("armijo", armijo, 1.0)
     if method not in METHODS:
         raise ValueError(f"method must be one of {', '.join(METHODS)}, got {method!r}")
+    if gradient not in GRADIENT_MODES:
+        raise ValueError(f"gradient must be one of {', '.join(GRADIENT_MODES)}, got {gradient!r}")
     cap = _per_search("amplitude_max", amplitude_max, config.amplitude_max, batch)
     fmin = _per_search("frequency_min", frequency_min, config.frequency_min, batch)
     fmax = _per_search("frequency_max", frequency_max, config.frequency_max, batch)
@@ -368,7 +400,7 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
         raise ValueError(f"starts {np.flatnonzero(projected).tolist()} lie outside the box (amplitude in [0, cap], "
                          "frequency in the band); pass project=True to clip them onto it")
 
-    u_val, g = _evaluate(model, x, options, reverse, shard)
+    u_val, g = _evaluate(model, x, options, gradient, reverse, shard)
     calls = 1
     swims = np.ones(batch, dtype=np.int64)
     start_reward = u_val.copy()
@@ -381,6 +413,8 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     status[ok & (residual <= tol)] = "converged"
     status[ok & (residual > tol) & (max_steps == 0)] = "max_steps"
     running = status == ""
+    if on_call is not None:
+        on_call(calls, int(np.sum(running)))
 
     # the reward's rounding, relative (float32: 1e-6; the kernels compute in the default float dtype)
     resolution = RESOLUTION_ULPS * float(np.finfo(jnp.result_type(float)).eps)
@@ -450,7 +484,7 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     while np.any(running):
         trial = x.copy()
         trial[running] = arc(running, lam[running])
-        u_t, g_t = _evaluate(model, trial, options, reverse, shard)
+        u_t, g_t = _evaluate(model, trial, options, gradient, reverse, shard)
         calls += 1
         swims += running
         slope = np.sum(g * (trial - x), axis=-1)  # ⟨∂U/∂γ, u(λ) − u⟩, invariant under the scaling
@@ -510,6 +544,8 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
                 backtracks[sub] = 0
             status[fail & fresh & ~retry] = "line_search"
         running = status == ""
+        if on_call is not None:
+            on_call(calls, int(np.sum(running)))
 
     converged = residual <= tol
     am, _, fm = _masks(noa)
@@ -523,7 +559,8 @@ def refine_gaits(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
         grad=_gait(g), steps=steps, rejected=rejected, swims=swims, swims_total=int(batch * calls), calls=calls,
         residual=residual, tol=tol, converged=converged, status=status.astype(str), projected=projected,
         active=active_bounds(x, lo, hi), d_speed_d_cap=d_cap, d_speed_d_band_top=d_top,
-        d_speed_d_band_bottom=d_bottom, amplitude_max=cap, frequency_min=fmin, frequency_max=fmax, method=method)
+        d_speed_d_band_bottom=d_bottom, amplitude_max=cap, frequency_min=fmin, frequency_max=fmax, method=method,
+        gradient=gradient)
 
 
 def _bfgs_update(hess, s, y, first):
@@ -574,6 +611,7 @@ def refine_record(result: RefineResult, index: int = 0) -> dict[str, Any]:
         "residual": _float(result.residual[index]),
         "tol": float(result.tol),
         "method": result.method,
+        "gradient": result.gradient,
         "converged": bool(result.converged[index]),
         "status": str(result.status[index]),
         "projected_start": bool(result.projected[index]),

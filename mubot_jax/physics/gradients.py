@@ -7,6 +7,9 @@ Public, jitted at this edge (docs/gradients.md):
     :func:`mubot_jax.physics.rollout.reward` uses too).
   * :func:`reward_and_grad` — the same for one swimmer.
   * :func:`sensitivities`, :func:`batch_sensitivities` — ∂U/∂C_a, ∂U/∂C_p, ∂U/∂K̂_b, ∂U/∂R.
+  * :func:`batch_reward_and_gait_grad` — rewards and gait gradients only, by forward mode (one
+    tangent per gait coordinate, :data:`GRADIENT_MODES`): the kernel of the gait refinement
+    (:mod:`mubot_jax.optimise.refine`), which compiles several times faster than the adjoint.
 
 How reverse mode runs is a small hashable config from :mod:`mubot_jax.physics.adjoint`
 (``reverse=BatchedAdjoint()`` by default; ``CheckpointedReverse()``, ``PlainReverse()``).
@@ -22,10 +25,16 @@ import numpy as np
 
 # batched_gradient_kernel and as_float are defined with the adjoint (the public reward's gradient
 # rule uses the same kernel) and re-exported here, where the gradient API has always named them.
-from .adjoint import BatchedAdjoint, ReverseMode, as_float, batched_gradient_kernel
-from .gait import Gait
+from ..xla import jit
+from .adjoint import BatchedAdjoint, PlainReverse, ReverseMode, as_float, batched_gradient_kernel, reward_scan
+from .gait import Gait, gait_to_vector, vector_to_gait
 from .model import Model
 from .rollout import SimOptions, check_batch, check_drive, check_swimmer, split_over_devices
+from .swim import batch_axes
+
+#: how :func:`batch_reward_and_gait_grad` differentiates: ``"forward"`` (forward mode, 2·NoA
+#: tangents through one scan) or ``"adjoint"`` (:func:`batch_reward_and_grad`'s reverse mode)
+GRADIENT_MODES = ("forward", "adjoint")
 
 
 def batch_reward_and_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
@@ -112,3 +121,64 @@ def batch_sensitivities(model: Model, gaits: Gait, options: SimOptions = SimOpti
     N·m/rad of K̃_b), ``dU_dR`` (m/s per Ω).  NaN marks a rollout that diverged."""
     value, gm, _ = batch_reward_and_grad(model, gaits, options, **kw)
     return _sensitivity_dict(value, gm, model.aspect_ratio)
+
+
+# ---- gait gradients by forward mode --------------------------------------------------------------
+
+
+def _forward_gait_gradient(model: Model, gait: Gait, options: SimOptions):
+    """Reward (m/s) and ∂U/∂γ (2·NoA,) of one swim by forward mode: the 2·NoA unit tangents of
+    γ = [e_1, Ψ_2, e_2, …, f] (Eq. 15) pushed through one plain scan, the primal computed once
+    (``out_axes=None``: it does not depend on the tangent)."""
+    gamma = gait_to_vector(gait)
+
+    def swim(v):
+        return reward_scan(model, vector_to_gait(v), options, None, PlainReverse())
+
+    basis = jnp.eye(gamma.shape[-1], dtype=gamma.dtype)
+    value, grad = jax.vmap(lambda t: jax.jvp(swim, (gamma,), (t,)), out_axes=(None, 0))(basis)
+    return value, grad
+
+
+@jit(static_argnames=("options",))
+def forward_gait_gradient_kernel(model: Model, gaits: Gait, options: SimOptions):
+    """Rewards (B,) m/s and ∂U/∂γ (B, 2·NoA) of a batch by forward mode (float leaves expected;
+    no checks): the compiled kernel of :func:`batch_reward_and_gait_grad` with ``mode="forward"``."""
+    return jax.vmap(lambda m, g: _forward_gait_gradient(m, g, options), in_axes=(batch_axes(model), 0))(model, gaits)
+
+
+def batch_reward_and_gait_grad(model: Model, gaits: Gait, options: SimOptions = SimOptions(), *,
+                               mode: str = "forward", reverse: ReverseMode = BatchedAdjoint(), shard: bool = True):
+    """Rewards (B,) m/s and their gradients w.r.t. the gait only, in one jitted, vmapped call.
+
+    ``mode="forward"`` (default) runs forward mode: each swim carries 2·NoA tangents (one per
+    coordinate of γ, Eq. 15) through a single scan, the exact derivative of the discrete (RK4)
+    map, as the adjoint is.  It needs no stored states and no backward pass, so its program is
+    one scan: it compiles several times faster than the adjoint kernel, at a run time per call
+    that grows with NoA (2·NoA tangents against the adjoint's fixed few forward passes); the
+    trade at the refinement's batch, both kernels in one run: ``python benchmarks/grad_cost.py
+    --batch 36 --variants forward,adjoint,gait-forward`` (docs/gradients.md).  ``mode="adjoint"`` runs :func:`batch_reward_and_grad` (``reverse``) and
+    drops the model's gradient.  The two agree to rounding (tests/test_gradients.py).
+
+    Args: as :func:`batch_reward_and_grad` (``model`` shared or with length-B leaves; ``gaits`` with
+    leading axis B; ``shard`` over the local devices).
+
+    Returns:
+      ``(rewards, grad_gait)``: a :class:`Gait` with leading axis B of ∂U/∂e (per V), ∂U/∂Ψ (per
+      cycle; entry 0 is 0, Ψ_1 is not a coordinate) and ∂U/∂f (per Hz).  NaN marks a diverged swim.
+    """
+    if mode not in GRADIENT_MODES:
+        raise ValueError(f"mode must be one of {', '.join(GRADIENT_MODES)}, got {mode!r}")
+    if mode == "adjoint":
+        v, _, gg = batch_reward_and_grad(model, gaits, options, reverse=reverse, shard=shard)
+        return v, gg
+    if not isinstance(options, SimOptions):
+        raise ValueError(f"options must be a SimOptions, got {type(options).__name__}")
+    batch = check_batch(model, gaits)
+    check_drive(gaits, options)
+    model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
+    value, grad = forward_gait_gradient_kernel(model, gaits, options)
+    grad_gait = vector_to_gait(grad)
+    if np.shape(gaits.frequency)[0] == batch:
+        return value, grad_gait
+    return jax.tree_util.tree_map(lambda x: x[:batch], (value, grad_gait))

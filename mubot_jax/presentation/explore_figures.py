@@ -232,7 +232,10 @@ def summary_markdown(records, grid, settings) -> str:
 
     lines = ["# Explore study", "", "Grid: " + "; ".join(f"{n} = {', '.join(value(v) for v in vals)}" for n, vals in grid),
              f"Protocol: {protocol.repeats} repeats × {protocol.updates} EPHE updates × {protocol.rollouts} rollouts, "
-             f"{protocol.duration:g} s swims, reward over the last {protocol.window:g} s.", ""]
+             f"{protocol.duration:g} s swims, reward over the last {protocol.window:g} s"
+             + ("; each repeat's final gait refined to a certified local optimum with the simulator's gradient "
+                "(docs/ephe.md, Certified optima)." if protocol.refine else "; EPHE's final mean gaits (not refined)."),
+             ""]
     try:
         b = best_point(records)
         lines += [f"Fastest point: **{b['point']['name']}**, {b['summary']['speed_cm_s']:.2f} cm/s "
@@ -241,8 +244,10 @@ def summary_markdown(records, grid, settings) -> str:
         lines += ["No point has a valid result.", ""]
     eff = any(r["summary"].get("energy_per_metre_J_m") is not None for r in records)
     dimensionless = any(r["summary"].get("strouhal") is not None for r in records)
+    certified = any(r["summary"].get("certified") is not None for r in records)
     head = ("| point | best cm/s | mean ± sd cm/s | BL/s | f, Hz | waves/segment |" + (" J/m | CoT | η_mech |" if eff else "")
-            + (" St | Re |" if dimensionless else ""))
+            + (" St | Re |" if dimensionless else "")
+            + (" EPHE cm/s | certified | active bounds |" if certified else ""))
     lines += [head, "|" + "---|" * (head.count("|") - 1)]
 
     # an em dash for None and for whatever numpy calls not finite (float32 NaN too)
@@ -257,6 +262,10 @@ def summary_markdown(records, grid, settings) -> str:
                     f"| {f(s.get('mechanical_efficiency'))} |")
         if dimensionless:
             row += f" {f(s.get('strouhal'))} | {format_whole(s.get('reynolds'), missing='—')} |"
+        if certified:
+            bounds = s.get("active_bounds")
+            row += (f" {f(s.get('ephe_speed_cm_s'))} | {'yes' if s.get('certified') else 'no'} "
+                    f"| {' '.join(bounds) if bounds else ('none' if bounds is not None else '—')} |")
         lines.append(row)
     if dimensionless:
         lo, hi = STROUHAL_BAND

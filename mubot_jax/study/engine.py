@@ -34,15 +34,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..optimise import ephe
+from ..optimise import ephe, refine
 from ..optimise.policy_search import ephe_update
-from ..physics.gait import Gait, gait_to_dict, vector_to_gait
+from ..physics.gait import Gait, gait_to_dict, gait_to_vector, vector_to_gait
 from ..physics.model import Model, stack_models
 from ..physics.rollout import batch_rewards
 from ..xla import watch_compiles
 from .analysis import analyze
 from ..io import (DamagedFile, atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder,
-                 folder_lock, is_own_bookkeeping, read_json)
+                 folder_lock, is_own_bookkeeping, json_ready, read_json)
 
 _INIT_TAG = 0x1A17  # fold-in tag of the initial-mean keys (distinct from update indices' stream)
 _UPDATE_TAG = 0x5A3D
@@ -344,10 +344,106 @@ def gait_record(gamma):
     return {**gait_to_dict(vector_to_gait(jnp.asarray(gamma))), "gamma": np.asarray(gamma).tolist()}
 
 
-def analyse_group(protocol, out, noa, points) -> list:
+#: how the study refines (mubot_jax.optimise.refine): part of what a refinement file was computed
+#: with, so that a change here recomputes it instead of serving it
+REFINE_METHOD = {"method": "bfgs", "gradient": "forward", "max_steps": refine.DEFAULT_MAX_STEPS}
+
+
+def refinement_path(out: Path, noa: int) -> Path:
+    return Path(out) / "checkpoints" / f"noa{noa}_refined.json"
+
+
+def _search_models(protocol, points):
+    """The group's models, one per search (point-major, then repeat)."""
+    stacked = stack_models([p.model for p in points])
+    return jax.tree_util.tree_map(lambda x: np.repeat(x, protocol.repeats, axis=0) if np.ndim(x) else x, stacked)
+
+
+def refine_group(protocol, out, noa, points, gammas, *, log=None) -> list:
+    """Each search's EPHE gait ``gammas`` (S, 2·NoA) refined to a certified local optimum
+    (:func:`~mubot_jax.optimise.refine.refine_gaits` in the search's box: its point's cap, the
+    protocol's band): a list of S :func:`~mubot_jax.optimise.refine.refine_record` dicts.
+
+    The result is kept in ``checkpoints/noa<N>_refined.json`` with the digest of what it was
+    computed from (the group's EPHE checkpoint, the refinement's method and tolerance, the float
+    dtype): a re-analysis reuses it, anything else recomputes it.  Progress goes to ``log``."""
+    path = refinement_path(out, noa)
+    source = hashlib.sha256(checkpoint_path(out, noa).read_bytes()).hexdigest()
+    tol = refine.default_tol()
+    made_with = {"ephe_checkpoint_sha256": source, **REFINE_METHOD, "tol": tol,
+                 "dtype": jnp.dtype(jnp.result_type(float)).name}
+    s_count = len(points) * protocol.repeats
+    if path.is_file():
+        try:
+            kept = read_json(path, "refinement")
+        except DamagedFile:
+            kept = None
+        if (isinstance(kept, dict) and kept.get("made_with") == made_with and isinstance(kept.get("searches"), list)
+                and len(kept["searches"]) == s_count and kept.get("searches_sha256") == _digest(kept["searches"])):
+            return kept["searches"]
+        if log is not None:  # stale (another checkpoint or method), edited or damaged: not served
+            print(f"{path} does not match this group's EPHE result and method; refining NoA {noa} again", file=log)
+    caps = np.repeat([protocol.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points],
+                     protocol.repeats)
+    g = vector_to_gait(jnp.asarray(gammas))
+    starts = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
+    bar = None
+
+    def on_call(calls, running):
+        nonlocal bar
+        if log is None:
+            return
+        if bar is None:  # made after the first call, so that its compile notice is not broken into
+            from tqdm.auto import tqdm
+
+            bar = tqdm(desc=f"refining NoA {noa}", unit="call", file=log, dynamic_ncols=True,
+                       bar_format="{desc}: {n} batched gradient calls{postfix} [{elapsed}]")
+        bar.n = calls
+        bar.set_postfix_str(f"{running} of {s_count} searches running")
+
+    t0 = time.perf_counter()
+    try:
+        res = refine.refine_gaits(_search_models(protocol, points), starts, protocol.options(), protocol.ephe_config(noa),
+                                  tol=tol, max_steps=REFINE_METHOD["max_steps"], method=REFINE_METHOD["method"],
+                                  gradient=REFINE_METHOD["gradient"], amplitude_max=caps, on_call=on_call)
+    finally:
+        if bar is not None:
+            bar.close()
+    searches = [refine.refine_record(res, i) for i in range(s_count)]
+    searches = json.loads(json.dumps(json_ready(searches)))  # as a re-read gives them back
+    atomic_write_json(path, {"made_with": made_with, "calls": res.calls, "swims_total": res.swims_total,
+                             "wall_s": time.perf_counter() - t0, "searches_sha256": _digest(searches),
+                             "searches": searches})
+    return searches
+
+
+def _digest(obj) -> str:
+    """sha256 of a JSON value (keys sorted): what a refinement file's searches must hash to."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
+def _gammas(records) -> np.ndarray:
+    """γ (S, 2·NoA) of the refined gaits of :func:`refine_group`'s records."""
+    gaits = [Gait(amplitude=np.asarray(r["gait"]["amplitude_V"]), phase=np.asarray(r["gait"]["phase_cycles"]),
+                  frequency=np.asarray(r["gait"]["frequency_Hz"])) for r in records]
+    return np.stack([np.asarray(gait_to_vector(g)) for g in gaits])
+
+
+#: what a repeat's ``refinement`` keeps of :func:`~mubot_jax.optimise.refine.refine_record` (its gait
+#: and start are the repeat's ``best_gait`` and ``ephe.gait``)
+_REFINEMENT_KEYS = ("reward_m_s", "start_reward_m_s", "residual", "tol", "converged", "status", "steps",
+                    "rejected_trials", "swims", "method", "gradient", "projected_start", "amplitude_max_V",
+                    "frequency_band_Hz", "active_bounds", "d_speed_d_cap_m_s_per_V", "d_speed_d_band_top_m_s_per_Hz",
+                    "d_speed_d_band_bottom_m_s_per_Hz", "grad")
+
+
+def analyse_group(protocol, out, noa, points, *, log=None) -> list:
     """Every repeat of every point of a finished group: a list (per point) of lists (per repeat) of
-    records — final mean gait, its exact reward (m/s, cm/s, BL/s), the best sampled rollout, final
-    σ, invalid count, learning curve and :func:`~mubot_jax.study.analysis.analyze`'s numbers."""
+    records — the optimum's gait and its exact reward (m/s, cm/s, BL/s), EPHE's own result
+    (``ephe``: the final mean gait and its reward), the refinement's certificate (``refinement``,
+    None when ``protocol.refine`` is off, and then the optimum is EPHE's gait), the best sampled
+    rollout, final σ, invalid count, learning curve and :func:`~mubot_jax.study.analysis.analyze`'s
+    numbers of the optimum."""
     cfg = protocol.ephe_config(noa)
     opts = protocol.options()
     path = checkpoint_path(out, noa)
@@ -360,24 +456,34 @@ def analyse_group(protocol, out, noa, points) -> list:
     scale = amplitude_scales(protocol, points)
     gam_mean = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.mean, cfg), scale, noa))  # (S, D)
     gam_best = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.best_z, cfg), scale, noa))
-    # exact reward of each final mean gait; padded to the update batch size (one compiled shape)
-    pad = np.repeat(gam_mean, m, axis=0)
-    final = np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+
+    def exact_rewards(gammas):
+        # each gait's reward, padded to the update batch size (one compiled shape)
+        pad = np.repeat(gammas, m, axis=0)
+        return np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+
+    final = exact_rewards(gam_mean)
+    refined = refine_group(protocol, out, noa, points, gam_mean, log=log) if protocol.refine else None
+    gam_opt = _gammas(refined) if refined is not None else gam_mean
+    speed_opt = exact_rewards(gam_opt) if refined is not None else final
     per_point = []
     for c, point in enumerate(points):
         bl = float(point.model.body_length)
         reps = []
         for r in range(R):
             i = c * R + r
-            g = vector_to_gait(jnp.asarray(gam_mean[i]))
+            g = vector_to_gait(jnp.asarray(gam_opt[i]))
             gait = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
-            speed = float(final[i])
+            speed = float(speed_opt[i])
             reps.append({
                 "repeat": r,
-                "best_gait": gait_record(gam_mean[i]),
+                "best_gait": gait_record(gam_opt[i]),
                 "final_speed_m_s": speed,
                 "final_speed_cm_s": speed * 100,
                 "final_speed_BL_s": speed / bl,
+                "ephe": {"gait": gait_record(gam_mean[i]), "speed_m_s": float(final[i]),
+                         "speed_cm_s": float(final[i]) * 100},
+                "refinement": None if refined is None else {k: refined[i][k] for k in _REFINEMENT_KEYS},
                 "best_sampled": {"gait": gait_record(gam_best[i]), "reward_m_s": float(np.asarray(states.best_reward)[i])},
                 "final_sigma": np.asarray(states.std[i]).tolist(),
                 "n_invalid": int(np.asarray(states.n_invalid)[i]),
@@ -423,6 +529,63 @@ def speed_stats(reps) -> dict:
             "speed_cm_s_std": float(np.std(speeds[ok]) * 100) if ok.any() else None}
 
 
+def _spread_percent(speeds) -> float | None:
+    """The repeats' coefficient of variation sd/mean, %, over those with a result (None for fewer
+    than two)."""
+    v = np.asarray([x for x in speeds if x is not None and math.isfinite(x)], dtype=float)
+    return float(np.std(v) / abs(np.mean(v)) * 100) if len(v) >= 2 and np.mean(v) != 0 else None
+
+
+def _ephe_speed(rp) -> float | None:
+    """A repeat's EPHE speed, m/s (its final speed in a folder from before the refinement)."""
+    e = rp.get("ephe")
+    return e["speed_m_s"] if isinstance(e, dict) else rp["final_speed_m_s"]
+
+
+def optimum_summary(reps, best: int) -> dict:
+    """What a case or point summary says of its optimum beside the speed: EPHE's own result (the
+    best repeat's speed before refinement and the repeats' mean), the repeat-to-repeat spread
+    before (``ephe_spread_percent``) and after (``spread_percent``) refinement, and the best
+    repeat's certificate — ``certified`` (the KKT test passed), its ``residual``, the
+    ``active_bounds`` and the envelope multipliers ∂U*/∂e_max, ∂U*/∂f_max (cm/s per V, per Hz).
+    The certificate's keys are None when the study ran without refinement."""
+    ephe_speeds = [_ephe_speed(rp) for rp in reps]
+    finite = [v for v in ephe_speeds if v is not None and math.isfinite(v)]
+    ref = reps[best].get("refinement")
+
+    def cm(v):
+        return None if v is None else v * 100
+
+    return {
+        "ephe_speed_cm_s": max(finite) * 100 if finite else None,
+        "ephe_speed_cm_s_mean": float(np.mean(finite)) * 100 if finite else None,
+        "ephe_spread_percent": _spread_percent(ephe_speeds),
+        "spread_percent": _spread_percent([rp["final_speed_m_s"] for rp in reps]),
+        "certified": None if ref is None else bool(ref["converged"]),
+        "residual": None if ref is None else ref["residual"],
+        "active_bounds": None if ref is None else list(ref["active_bounds"]),
+        "d_speed_d_cap_cm_s_per_V": None if ref is None else cm(ref["d_speed_d_cap_m_s_per_V"]),
+        "d_speed_d_band_top_cm_s_per_Hz": None if ref is None else cm(ref["d_speed_d_band_top_m_s_per_Hz"]),
+    }
+
+
+def optimum_columns(rp) -> dict:
+    """A repeat's results.csv columns of its optimum: EPHE's speed, and the refinement's status,
+    residual, active bounds (space-separated) and multipliers (empty without refinement)."""
+    ref = rp.get("refinement")
+    v = _ephe_speed(rp)
+    return {
+        "ephe_speed_cm_s": None if v is None else v * 100,
+        "refine_status": None if ref is None else ref["status"],
+        "refine_residual": None if ref is None else ref["residual"],
+        "active_bounds": None if ref is None else " ".join(ref["active_bounds"]),
+        "d_speed_d_cap_cm_s_per_V": None if ref is None or ref["d_speed_d_cap_m_s_per_V"] is None
+        else ref["d_speed_d_cap_m_s_per_V"] * 100,
+        "d_speed_d_band_top_cm_s_per_Hz": None if ref is None or ref["d_speed_d_band_top_m_s_per_Hz"] is None
+        else ref["d_speed_d_band_top_m_s_per_Hz"] * 100,
+    }
+
+
 # ---- the run loop of every study ----------------------------------------------------------------
 
 #: written last, after every record and results file: the study is finished and analysed
@@ -456,8 +619,9 @@ class Study:
         damaged (the folder is then finalised again from its checkpoints; say why on ``log``)."""
         raise NotImplementedError
 
-    def finalise(self, out: Path, groups: dict) -> list:
-        """Analyse every group and write the records and results files; returns the records."""
+    def finalise(self, out: Path, groups: dict, log=None) -> list:
+        """Analyse every group and write the records and results files; returns the records
+        (progress of long steps, the refinement's, on ``log``)."""
         raise NotImplementedError
 
     def summarise(self, out: Path, records: list) -> dict:
@@ -510,7 +674,7 @@ def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: i
             summary = study.summarise(out, records)
             return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
                     **summary}
-        records = study.finalise(out, groups)
+        records = study.finalise(out, groups, log=log if progress else None)
         atomic_write_json(out / FINISHED_FILE, study.finished_marker())
         wall = time.perf_counter() - t0
         rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0

@@ -44,12 +44,15 @@ from .settings import ModelOptions, SearchProtocol, split_fields
 FORMAT = "mubot-jax explore 1"
 FINISHED_FILE = engine.FINISHED_FILE
 #: bump when the records or the analysis change, so finished folders are re-analysed once
-ANALYSIS_VERSION = 3  # 2: efficiency; 3: Strouhal and Reynolds numbers
+ANALYSIS_VERSION = 4  # 2: efficiency; 3: Strouhal and Reynolds numbers; 4: EPHE's result, spread, certificate
 #: stream code of points with a numeric stiffness: 16 + the HM's index (after Table I's 12 codes)
 _CRN_BASE = 16
 #: settings.json's layout (flat, in the order folders have always had it)
 _DICT_ORDER = ("grid", "repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed", "amplitude_max",
-               "frequency_min", "frequency_max", "sigma_floor", "negative_rewards", "stiffness_scale", "pressure_planes")
+               "frequency_min", "frequency_max", "sigma_floor", "negative_rewards", "stiffness_scale", "pressure_planes",
+               "refine")
+#: settings added after the format's first folders, with the value a folder lacking the key was made with
+LEGACY_SETTINGS = {"refine": False}
 
 
 def _grid_tuple(grid) -> tuple:
@@ -213,6 +216,7 @@ def _point_record(values, point, reps, settings):
         "balancing_mechanism": engine.balancing(ab["thrust_total_N"]) if ab.get("thrust_total_N") else None,
         **{key: ab.get(key) for key, _ in engine.EFFICIENCY_COLUMNS.values()},
         **{key: ab.get(key) for key, _ in engine.SWIMMING_NUMBER_COLUMNS.values()},
+        **engine.optimum_summary(reps, best),
     }
     return {"point": {"name": point.name, **params}, "summary": summary, "repeats": reps}
 
@@ -242,6 +246,7 @@ def _rows(record, max_noa):
             "best_sampled_cm_s": rp["best_sampled"]["reward_m_s"] * 100, "n_invalid": rp["n_invalid"],
             # added after the first folders: at the end, so the older columns keep their places
             **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in engine.SWIMMING_NUMBER_COLUMNS.items()},
+            **engine.optimum_columns(rp),
         })
         rows.append(row)
     return rows
@@ -273,6 +278,7 @@ class ExploreStudy(engine.Study):
 
     noun = "explore study"
     analysis_version = ANALYSIS_VERSION
+    legacy_settings = LEGACY_SETTINGS
 
     def groups(self) -> dict:
         return {noa: self.settings.points(noa) for noa in self.settings.noa}
@@ -283,12 +289,12 @@ class ExploreStudy(engine.Study):
         except (DamagedFile, OSError):
             return None
 
-    def finalise(self, out: Path, groups: dict) -> list:
+    def finalise(self, out: Path, groups: dict, log=None) -> list:
         settings = self.settings
         records, rows = [], []
         max_noa = max(settings.noa)
         for noa, points in groups.items():
-            analysed = engine.analyse_group(settings.protocol, out, noa, points)
+            analysed = engine.analyse_group(settings.protocol, out, noa, points, log=log)
             for values, p, reps in zip(settings.point_values(noa), points, analysed):
                 rec = _point_record(values, p, reps, settings)
                 rec["settings"] = settings.to_dict()

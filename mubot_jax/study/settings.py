@@ -13,12 +13,17 @@ from __future__ import annotations
 
 import dataclasses
 
+import numpy as np
+
 from .. import defaults as _d
 from ..checks import check_count, check_ephe, check_resolution, check_swim_times
 
 #: the protocol of a smoke run (2 repeats × 2 updates × 8 rollouts, 1 s swims): ``sweep --quick``,
 #: ``explore --preset quick`` and the command line's work estimate read it here
-QUICK_PROTOCOL = {"repeats": 2, "updates": 2, "rollouts": 8, "elite": 4, "duration": 1.0, "window": 0.5}
+#: (without the gradient refinement: a smoke run checks the plumbing, and its 1 s swims are not a
+#: study whose optima are worth certifying; ``refine=True`` turns it on)
+QUICK_PROTOCOL = {"repeats": 2, "updates": 2, "rollouts": 8, "elite": 4, "duration": 1.0, "window": 0.5,
+                  "refine": False}
 
 
 @dataclasses.dataclass(frozen=True)
@@ -31,6 +36,9 @@ class SearchProtocol:
     seed: PRNG seed, 0..2³²−1.
     amplitude_max (V), frequency_min, frequency_max (Hz): the gait box EPHE maps into (Eq. 14).
     sigma_floor: EPHE's lower bound on σ.  negative_rewards: ``"shift"`` or ``"clip"``.
+    refine: after EPHE, refine each search's final gait to a certified local optimum with the
+      simulator's gradient (:func:`~mubot_jax.optimise.refine.refine_gaits`; docs/ephe.md,
+      "Certified optima"), and report that optimum; False reproduces the EPHE-only study.
     """
 
     repeats: int = _d.SWEEP_REPEATS
@@ -46,8 +54,12 @@ class SearchProtocol:
     frequency_max: float = _d.FREQUENCY_MAX
     sigma_floor: float = _d.SIGMA_FLOOR
     negative_rewards: str = "shift"
+    refine: bool = True
 
     def __post_init__(self):
+        if not isinstance(self.refine, (bool, np.bool_)):
+            raise ValueError(f"refine must be True or False, got {self.refine!r}")
+        object.__setattr__(self, "refine", bool(self.refine))
         for name in ("repeats", "updates", "rollouts", "elite"):
             object.__setattr__(self, name, check_count(name, getattr(self, name)))
         object.__setattr__(self, "seed", _d.check_seed(self.seed))
@@ -96,8 +108,9 @@ class SearchProtocol:
 
 
 #: the Pareto front's small budget per power weight (one search per weight: ``mubot-jax pareto``)
+#: (no refinement: the front's searches optimise a power-weighted objective, not the study's speed)
 PARETO_PROTOCOL = SearchProtocol(repeats=1, updates=_d.PARETO_UPDATES, rollouts=_d.PARETO_ROLLOUTS,
-                                 elite=_d.default_elite(_d.PARETO_ROLLOUTS))
+                                 elite=_d.default_elite(_d.PARETO_ROLLOUTS), refine=False)
 
 #: the readings of Eq. 13 that turn Table I's K̂b into the joint stiffness K̃b = K̂b·AR^p, by p
 STIFFNESS_SCALE_POWERS = {"ar4": 4, "ar2": 2, "literal": 0}

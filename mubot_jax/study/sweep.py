@@ -37,13 +37,14 @@ SettingsMismatch = engine.SettingsMismatch  # the results folder was made with d
 FORMAT_VERSION = 1
 #: Settings added to format 1 after its first folders were written, with the value a folder whose
 #: settings.json lacks the key was made with (the model before the option existed).
-LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "fin_stiffness_ratio": FIN_STIFFNESS_RATIO}
+LEGACY_SETTINGS = {"pressure_planes": "every_plane", "stiffness_scale": "ar4", "fin_stiffness_ratio": FIN_STIFFNESS_RATIO,
+                   "refine": False}
 #: the design every case shares (the Table I cases differ in NoA, stiffness and HM only)
 DESIGN_FIELDS = ("ar", "cf", "cd", "resistance", "fin_stiffness_ratio")
 #: settings.json's layout (flat, in the order folders have always had it)
 _DICT_ORDER = ("noa", "stiffness", "hm", "repeats", "updates", "rollouts", "elite", "duration", "window", "dt", "seed",
                "ar", "cf", "cd", "resistance", "amplitude_max", "frequency_min", "frequency_max", "sigma_floor",
-               "negative_rewards", "pressure_planes", "stiffness_scale", "fin_stiffness_ratio")
+               "negative_rewards", "pressure_planes", "stiffness_scale", "fin_stiffness_ratio", "refine")
 
 
 @dataclasses.dataclass(frozen=True, init=False)
@@ -149,11 +150,11 @@ def case_points(settings: SweepSettings, noa: int) -> list:
 # ---- finalisation: per-case analyses, JSON, CSV --------------------------------------------------
 
 
-def _finalize_group(settings, out, noa, points):
+def _finalize_group(settings, out, noa, points, log=None):
     """Analyse one finished NoA group, write its case records; returns (records, results.csv rows)."""
     records, rows = [], []
     for ((s, h), point, reps) in zip(settings.cases(), points,
-                                      engine.analyse_group(settings.protocol, out, noa, points)):
+                                      engine.analyse_group(settings.protocol, out, noa, points, log=log)):
         model = point.model
         bl = float(model.body_length)
         best = engine.best_repeat(reps)
@@ -178,6 +179,8 @@ def _finalize_group(settings, out, noa, points):
             **{k: ab.get(k) for k in EFFICIENCY_KEYS},
             # the best gait's Strouhal and Reynolds numbers (mubot_jax.study.analysis)
             **{key: ab.get(key) for key, _ in SWIMMING_NUMBER_COLUMNS.values()},
+            # EPHE's own result, the repeats' spread and the optimum's certificate
+            **engine.optimum_summary(reps, best),
         }
         ca, cp = HYDRO_PRESETS[h]
         static_joint = static_joint_amplitude_rad(model, settings.protocol.amplitude_max)  # the regime parameter
@@ -217,6 +220,7 @@ def _finalize_group(settings, out, noa, points):
                 "static_joint_amplitude_rad": static_joint,
                 **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in EFFICIENCY_COLUMNS.items()},
                 **{col: (None if a.get(key) is None else a.get(key) * f) for col, (key, f) in SWIMMING_NUMBER_COLUMNS.items()},
+                **engine.optimum_columns(rp),
             })
     return records, rows
 
@@ -303,8 +307,8 @@ def read_case(path) -> dict:
 
 FINISHED_FILE = engine.FINISHED_FILE
 #: bump when :func:`~mubot_jax.study.analysis.analyze` or the case records change (:class:`~engine.Study`)
-ANALYSIS_VERSION = 5  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency;
-#                        5: Strouhal and Reynolds numbers
+ANALYSIS_VERSION = 6  # 3: results.csv with one column per actuator, no always-zero torques; 4: efficiency;
+#                        5: Strouhal and Reynolds numbers; 6: EPHE's result, the spread and the certificate
 
 
 class SweepStudy(engine.Study):
@@ -332,10 +336,10 @@ class SweepStudy(engine.Study):
                     return None
         return records
 
-    def finalise(self, out: Path, groups: dict) -> list:
+    def finalise(self, out: Path, groups: dict, log=None) -> list:
         records, rows = [], []
         for noa, points in groups.items():
-            recs, group_rows = _finalize_group(self.settings, out, noa, points)
+            recs, group_rows = _finalize_group(self.settings, out, noa, points, log)
             records += recs
             rows += group_rows
         write_csv(out / "results.csv", _csv_rows(rows, max(self.settings.noa)))
