@@ -42,7 +42,7 @@ def pytest_sessionfinish(session):
 #: files by their number of tests, which put the long notebook files last).
 LONGEST_FIRST = ("test_transforms.py", "test_notebooks_gradient.py", "test_efficiency.py", "test_notebooks.py",
                  "test_gradients.py", "test_physics.py", "test_reliability.py", "test_certified.py", "test_sharding.py",
-                 "test_cli.py",
+                 "test_cli.py", "test_optimisers.py",
                  "test_refine.py", "test_codesign.py", "test_compile_once.py", "test_sweep.py", "test_explore.py",
                  "test_compiled_step.py")
 
