@@ -76,8 +76,13 @@ class Point:
 # ---- settings ----------------------------------------------------------------------------------
 
 
+def json_digest(obj) -> str:
+    """sha256 of a JSON value with its keys sorted (hex)."""
+    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
+
+
 def settings_hash(d: dict) -> str:
-    return hashlib.sha256(json.dumps(d, sort_keys=True).encode()).hexdigest()[:16]
+    return json_digest(d)[:16]
 
 
 # ---- settings / checkpoints ---------------------------------------------------------------------
@@ -219,20 +224,30 @@ def search_keys(protocol, noa: int, points):
     return np.stack([np.asarray(k) for k in keys]), np.stack([np.asarray(k) for k in init_keys])
 
 
+def _point_models(points, copies: int):
+    """The points' models stacked, each point's repeated ``copies`` times (point-major)."""
+    stacked = stack_models([p.model for p in points])
+    return jax.tree_util.tree_map(lambda x: np.repeat(x, copies, axis=0) if np.ndim(x) else x, stacked)
+
+
 def group_models(protocol, points):
     """The group's models, one per rollout (point-major, then repeat, then rollout)."""
-    stacked = stack_models([p.model for p in points])
-    per = protocol.repeats * protocol.rollouts
-    return jax.tree_util.tree_map(lambda x: np.repeat(x, per, axis=0) if np.ndim(x) else x, stacked)
+    return _point_models(points, protocol.repeats * protocol.rollouts)
+
+
+def point_caps(protocol, points) -> np.ndarray:
+    """Each point's voltage cap e_max (P,), V: its own, or the protocol's."""
+    return np.asarray([protocol.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points],
+                      dtype=float)
 
 
 def amplitude_scales(protocol, points):
     """Per search (S,) factor e_max(point)/e_max(protocol) on the sampled amplitudes, or None when
     every point uses the protocol's cap (then the update is exactly the one-cap update)."""
-    caps = [protocol.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points]
-    if all(c == protocol.amplitude_max for c in caps):
+    caps = point_caps(protocol, points)
+    if np.all(caps == protocol.amplitude_max):
         return None
-    return np.repeat(np.asarray(caps, dtype=float) / protocol.amplitude_max, protocol.repeats)
+    return np.repeat(caps / protocol.amplitude_max, protocol.repeats)
 
 
 def _update_keys(keys, u: int):
@@ -353,12 +368,6 @@ def refinement_path(out: Path, noa: int) -> Path:
     return Path(out) / "checkpoints" / f"noa{noa}_refined.json"
 
 
-def _search_models(protocol, points):
-    """The group's models, one per search (point-major, then repeat)."""
-    stacked = stack_models([p.model for p in points])
-    return jax.tree_util.tree_map(lambda x: np.repeat(x, protocol.repeats, axis=0) if np.ndim(x) else x, stacked)
-
-
 def refine_group(protocol, out, noa, points, gammas, *, log=None) -> list:
     """Each search's EPHE gait ``gammas`` (S, 2·NoA) refined to a certified local optimum
     (:func:`~mubot_jax.optimise.refine.refine_gaits` in the search's box: its point's cap, the
@@ -379,12 +388,11 @@ def refine_group(protocol, out, noa, points, gammas, *, log=None) -> list:
         except DamagedFile:
             kept = None
         if (isinstance(kept, dict) and kept.get("made_with") == made_with and isinstance(kept.get("searches"), list)
-                and len(kept["searches"]) == s_count and kept.get("searches_sha256") == _digest(kept["searches"])):
+                and len(kept["searches"]) == s_count and kept.get("searches_sha256") == json_digest(kept["searches"])):
             return kept["searches"]
         if log is not None:  # stale (another checkpoint or method), edited or damaged: not served
             print(f"{path} does not match this group's EPHE result and method; refining NoA {noa} again", file=log)
-    caps = np.repeat([protocol.amplitude_max if p.amplitude_max is None else p.amplitude_max for p in points],
-                     protocol.repeats)
+    caps = np.repeat(point_caps(protocol, points), protocol.repeats)
     g = vector_to_gait(jnp.asarray(gammas))
     starts = Gait(amplitude=np.asarray(g.amplitude), phase=np.asarray(g.phase), frequency=np.asarray(g.frequency))
     bar = None
@@ -403,7 +411,7 @@ def refine_group(protocol, out, noa, points, gammas, *, log=None) -> list:
 
     t0 = time.perf_counter()
     try:
-        res = refine.refine_gaits(_search_models(protocol, points), starts, protocol.options(), protocol.ephe_config(noa),
+        res = refine.refine_gaits(_point_models(points, protocol.repeats), starts, protocol.options(), protocol.ephe_config(noa),
                                   tol=tol, max_steps=REFINE_METHOD["max_steps"], method=REFINE_METHOD["method"],
                                   gradient=REFINE_METHOD["gradient"], amplitude_max=caps, on_call=on_call)
     finally:
@@ -412,14 +420,9 @@ def refine_group(protocol, out, noa, points, gammas, *, log=None) -> list:
     searches = [refine.refine_record(res, i) for i in range(s_count)]
     searches = json.loads(json.dumps(json_ready(searches)))  # as a re-read gives them back
     atomic_write_json(path, {"made_with": made_with, "calls": res.calls, "swims_total": res.swims_total,
-                             "wall_s": time.perf_counter() - t0, "searches_sha256": _digest(searches),
+                             "wall_s": time.perf_counter() - t0, "searches_sha256": json_digest(searches),
                              "searches": searches})
     return searches
-
-
-def _digest(obj) -> str:
-    """sha256 of a JSON value (keys sorted): what a refinement file's searches must hash to."""
-    return hashlib.sha256(json.dumps(obj, sort_keys=True).encode()).hexdigest()
 
 
 def _gammas(records) -> np.ndarray:
