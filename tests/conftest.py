@@ -37,14 +37,14 @@ def pytest_sessionfinish(session):
 
 #: the test files that take longest (minutes each on two cores, mostly compiling), longest first, so
 #: that the two workers' last files are short ones; every other file follows in its usual order.
+#: The order is the files' measured totals (``python benchmarks/test_suite.py``, "slowest files").
 #: Only the order changes: each file still runs whole on one worker (``--dist loadfile``), and xdist
 #: keeps this order only with ``--no-loadscope-reorder`` (pyproject.toml; its default sorts the
 #: files by their number of tests, which put the long notebook files last).
-LONGEST_FIRST = ("test_transforms.py", "test_notebooks_gradient.py", "test_efficiency.py", "test_notebooks.py",
-                 "test_gradients.py", "test_physics.py", "test_reliability.py", "test_certified.py", "test_sharding.py",
-                 "test_cli.py", "test_optimisers.py",
-                 "test_refine.py", "test_codesign.py", "test_compile_once.py", "test_sweep.py", "test_explore.py",
-                 "test_compiled_step.py")
+LONGEST_FIRST = ("test_transforms.py", "test_gradients.py", "test_efficiency.py", "test_notebooks.py", "test_physics.py",
+                 "test_reliability.py", "test_notebooks_gradient.py", "test_sharding.py", "test_cli.py",
+                 "test_explore.py", "test_codesign.py", "test_optimisers.py", "test_sweep.py", "test_compiled_step.py",
+                 "test_calibration.py", "test_certified.py", "test_compile_once.py", "test_refine.py")
 
 
 def pytest_collection_modifyitems(config, items):

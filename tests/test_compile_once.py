@@ -2,7 +2,10 @@
 
 Each API-edge function is a :func:`mubot_jax.xla.jit` whose ``traces`` attribute counts its traces
 (the counting ``chex.assert_max_traces`` does for functions the caller jits).  A silent retrace
-per call would recompile the step every EPHE update (seconds each)."""
+per call would recompile the step every EPHE update (seconds each).
+
+The shapes are those of tests/test_transforms.py (NoA 1, HM-4, a batch of 2, the same swim), so the
+first call of each kernel here loads that file's compilation from the test run's cache."""
 
 from __future__ import annotations
 
@@ -12,7 +15,7 @@ import numpy as np
 import mubot_jax as mj
 from mubot_jax.optimise import ephe
 from mubot_jax.physics import gradients, rollout
-from mubot_jax.physics.adjoint import BatchedAdjoint
+from mubot_jax.physics.adjoint import ADJOINT_BLOCK, BatchedAdjoint
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
 OPTS = mj.SimOptions(dt=4e-3, duration=0.2, window=0.1)
@@ -26,28 +29,28 @@ def test_batch_rewards_traces_once_per_shape():
     rng = np.random.default_rng(0)
     kernel = rollout.batched_reward_kernel
     model = mj.make_model(1, "H", "HM-4")
-    first = mj.batch_rewards(model, _gaits(rng, 3, 1), OPTS)
+    first = mj.batch_rewards(model, _gaits(rng, 2, 1), OPTS)
     n = kernel.traces
     for _ in range(3):  # new values, same shapes and dtypes
-        again = mj.batch_rewards(model, _gaits(rng, 3, 1), OPTS)
+        again = mj.batch_rewards(model, _gaits(rng, 2, 1), OPTS)
     assert kernel.traces == n
-    chex.assert_shape([first, again], (3,))
+    chex.assert_shape([first, again], (2,))
     # a stacked model of the same batch is a new (model-batched) signature: one more trace, then none
-    stacked = mj.stack_models([mj.make_model(1, "H", "HM-4", ca=0.5 + 0.1 * i) for i in range(3)])
-    mj.batch_rewards(stacked, _gaits(rng, 3, 1), OPTS)
-    mj.batch_rewards(stacked, _gaits(rng, 3, 1), OPTS)
+    stacked = mj.stack_models([mj.make_model(1, "H", "HM-4", ca=0.5 + 0.1 * i) for i in range(2)])
+    mj.batch_rewards(stacked, _gaits(rng, 2, 1), OPTS)
+    mj.batch_rewards(stacked, _gaits(rng, 2, 1), OPTS)
     assert kernel.traces == n + 1
 
 
 def test_gradient_kernel_traces_once_per_shape():
     rng = np.random.default_rng(1)
     kernel = gradients.batched_gradient_kernel
-    model = mj.make_model(1, "H", "HM-3")
-    reverse = BatchedAdjoint(block=16)
+    model = mj.make_model(1, "H", "HM-4")
+    reverse = BatchedAdjoint()
     gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=reverse)
     n = kernel.traces
     v, gm, gg = gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=reverse)
-    gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=BatchedAdjoint(block=16))  # equal config
+    gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=BatchedAdjoint(block=ADJOINT_BLOCK))  # equal config
     assert kernel.traces == n
     chex.assert_shape([v, gm.ca, gg.frequency], (2,))
     chex.assert_shape(gg.amplitude, (2, 1))

@@ -239,9 +239,11 @@ def test_power_objective_gradient_matches_central_differences():
     fd = (j[:, 0] - j[:, 1]) / (2 * h)
     print("adjoint", grad, "\nFD     ", fd)
     np.testing.assert_allclose(grad, fd, rtol=1e-5, atol=1e-9)
-    # the speed's gradient alone is different: the power term contributes
-    _, _, gs = batch_reward_and_grad(m, mj.Gait(lead(g.amplitude), lead(g.phase), lead(g.frequency)), TINY)
-    assert np.max(np.abs(np.asarray(gs.amplitude)[0] - grad[:NOA])) > 1e-3 * np.max(np.abs(grad[:NOA]))
+    # the speed's gradient alone is different: the power term contributes.  The speed's gradient by
+    # the same central differences (a forward kernel, not a second gradient compilation)
+    u = np.asarray(batch_rewards(m, gaits, TINY)).reshape(-1, 2)
+    fd_speed = (u[:, 0] - u[:, 1]) / (2 * h)
+    assert np.max(np.abs(fd_speed[:NOA] - grad[:NOA])) > 1e-3 * np.max(np.abs(grad[:NOA]))
     assert float(value[0]) == pytest.approx(float(reward(m, g, opts)), rel=1e-12)
 
 

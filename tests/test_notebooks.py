@@ -6,9 +6,11 @@ directory; any cell error fails the test. The kernel is a separate process: it r
 default float32, not in the float64 that ``conftest.py`` sets for this process, and with
 matplotlib's inline backend as for a user.
 
-The notebooks take minutes each, mostly compiling, so they are split over two files, which the
-test run's two workers take up side by side (``--dist loadfile``): this one runs the two forward
-notebooks, ``test_notebooks_gradient.py`` the two whose gradients are the slowest to compile.
+The notebooks take a minute or so each, mostly compiling, so they are split over two files, which
+the test run's two workers can run at the same time (``--dist loadfile``): this one runs the two
+forward notebooks, ``test_notebooks_gradient.py`` the two whose gradients are the slowest to
+compile.  The small size swims NoA 1 where a notebook's NoA is free (its gradient compiles about
+30 % faster than NoA 2's) and draws its animations at 10 frames per second.
 """
 
 from __future__ import annotations

@@ -7,7 +7,9 @@ imported JAX in this process, so the check runs in a subprocess with
 exercises the padding; a second call with one model per rollout (``stack_models``) exercises the
 padding of batched model leaves.  A spy on the jitted core records what it was given, so the test
 also proves that the sharded call really was split over both devices (the gradient kernel's spy
-likewise).
+likewise).  The sharded gradients are compared with each swimmer's ``reward_and_grad`` computed in
+this process, at tests/test_transforms.py's model and swim, so that kernel is loaded from the test
+run's compilation cache instead of a second gradient kernel being compiled in the subprocess.
 """
 
 from __future__ import annotations
@@ -17,7 +19,11 @@ import os
 import subprocess
 import sys
 
+import jax
 import numpy as np
+
+import mubot_jax as mj
+from mubot_jax.physics import gradients
 
 CODE = r"""
 import json
@@ -38,7 +44,7 @@ def spy(model, gaits, options):
     return core(model, gaits, options)
 
 ro.batched_reward_kernel = spy
-opts = mj.SimOptions(dt=4e-3, duration=0.4, window=0.2)
+opts = mj.SimOptions(dt=4e-3, duration=0.2, window=0.1)
 rng = np.random.default_rng(0)
 B = 5
 gaits = mj.make_gait(rng.uniform(1, 5, (B, 1)), rng.uniform(0, 1, (B, 1)), rng.uniform(0.5, 2.5, B))
@@ -62,9 +68,9 @@ def grad_spy(model, gaits, options, reverse, state=None):
 
 gradients.batched_gradient_kernel = grad_spy
 flat = lambda t: [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(t)]
-out["grad"] = {k: flat(gradients.batch_reward_and_grad(shared, gaits, opts, shard=k == "sharded"))
-               for k in ("sharded", "plain")}
+out["grad"] = flat(gradients.batch_reward_and_grad(shared, gaits, opts, shard=True))
 out["grad_seen"] = grad_seen
+out["gaits"] = flat(gaits)
 out["dtype"] = str(np.asarray(mj.batch_rewards(shared, gaits, opts, shard=False)).dtype)
 print("RESULT " + json.dumps(out))
 """
@@ -90,13 +96,18 @@ def test_sharded_batch_equals_unsharded_on_two_host_devices():
         assert np.all(np.isfinite(plain)) and np.ptp(plain) > 0  # five different swims
         np.testing.assert_allclose(sharded, plain, rtol=1e-12, atol=0)
     # the gradient API splits the same way (5 -> 6 over 2 devices), returns B = 5 rows per leaf,
-    # and every reward and partial derivative is the unsharded one
-    assert out["grad_seen"] == [[[6], 2], [[5], 1]]
-    assert len(out["grad"]["sharded"]) == len(out["grad"]["plain"]) > 10
-    for g_sharded, g_plain in zip(out["grad"]["sharded"], out["grad"]["plain"]):
-        g_sharded, g_plain = np.asarray(g_sharded), np.asarray(g_plain)
+    # and every reward and partial derivative is the one swimmer's, unsharded, in this process
+    assert out["grad_seen"] == [[[6], 2]]
+    amplitude, phase, frequency = (np.asarray(x) for x in out["gaits"])  # a Gait's leaves, in field order
+    model = mj.make_model(1, "H", "HM-4")
+    opts = mj.SimOptions(dt=4e-3, duration=0.2, window=0.1)
+    singles = [gradients.reward_and_grad(model, mj.Gait(amplitude[b], phase[b], frequency[b]), opts) for b in range(5)]
+    plain = [np.stack(leaves) for leaves in zip(*(jax.tree_util.tree_leaves(s) for s in singles))]
+    assert len(out["grad"]) == len(plain) > 10
+    for g_sharded, g_plain in zip(out["grad"], plain):
+        g_sharded = np.asarray(g_sharded)
         assert g_sharded.shape == g_plain.shape and g_plain.shape[0] == 5
         np.testing.assert_allclose(g_sharded, g_plain, rtol=1e-12, atol=1e-14 * np.max(np.abs(g_plain)))
-    np.testing.assert_allclose(out["grad"]["plain"][0], out["shared"]["plain"], rtol=1e-12)  # the rewards
+    np.testing.assert_allclose(plain[0], out["shared"]["plain"], rtol=1e-12)  # the rewards
     # the per-rollout models really differ from the shared one
     assert not np.allclose(out["stacked"]["plain"], out["shared"]["plain"], rtol=1e-6)

@@ -163,10 +163,16 @@ def test_reward_and_grad_under_jit_and_vmap(reference):
     _close(v, value, rtol=1e-12)
     _close(gg.amplitude, grad_gait.amplitude)
     _close(gm.ca, grad_model.ca)
-    v, gm, gg = jax.vmap(lambda g: gradients.reward_and_grad(MODEL, g, OPTS))(
-        jax.tree_util.tree_map(lambda x: x[None], GAIT))
+    # vmapped over the two gaits of GAITS (GAIT is its first): the program that
+    # test_vmap_of_reward_and_of_its_grad's vmap of jax.grad compiles, so it is compiled once
+    v, gm, gg = jax.vmap(lambda g: gradients.reward_and_grad(MODEL, g, OPTS))(GAITS)
     _close(v[0], value, rtol=1e-12)
     _close(gg.amplitude[0], grad_gait.amplitude)
+    _close(gm.ca[0], grad_model.ca)
+    v1, gm1, gg1 = gradients.reward_and_grad(MODEL, jax.tree_util.tree_map(lambda x: x[1], GAITS), OPTS)
+    _close(v[1], v1, rtol=1e-12)
+    _close(gg.amplitude[1], gg1.amplitude)
+    _close(gg.frequency[1], gg1.frequency)
 
 
 # ---- compilation edge and documentation -------------------------------------------------------
