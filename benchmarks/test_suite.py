@@ -44,8 +44,10 @@ def _tests(junit: Path) -> list[dict]:
                 outcome = "failed"
             elif child.tag == "skipped":
                 outcome = "skipped"
-        module = case.get("classname", "").split(".")
-        rows.append({"id": f"{'/'.join(module)}.py::{case.get('name')}", "file": module[-1] + ".py",
+        parts = case.get("classname", "").split(".")  # tests.test_x, or tests.test_x.TestClass
+        module = [p for p in parts if not p[:1].isupper()]
+        test = "::".join(parts[len(module):] + [case.get("name", "")])
+        rows.append({"id": f"{'/'.join(module)}.py::{test}", "file": module[-1] + ".py",
                      "seconds": float(case.get("time", 0.0)), "outcome": outcome})
     return rows
 

@@ -17,8 +17,7 @@ from mubot_jax.optimise import ephe
 from mubot_jax.physics import gradients, rollout
 from mubot_jax.physics.adjoint import ADJOINT_BLOCK, BatchedAdjoint
 from mubot_jax.study.sweep import SweepSettings, run_sweep
-
-OPTS = mj.SimOptions(dt=4e-3, duration=0.2, window=0.1)
+from test_transforms import MODEL, OPTS  # its model and swim, so its compilations are reused
 
 
 def _gaits(rng, b, noa):
@@ -28,11 +27,10 @@ def _gaits(rng, b, noa):
 def test_batch_rewards_traces_once_per_shape():
     rng = np.random.default_rng(0)
     kernel = rollout.batched_reward_kernel
-    model = mj.make_model(1, "H", "HM-4")
-    first = mj.batch_rewards(model, _gaits(rng, 2, 1), OPTS)
+    first = mj.batch_rewards(MODEL, _gaits(rng, 2, 1), OPTS)
     n = kernel.traces
     for _ in range(3):  # new values, same shapes and dtypes
-        again = mj.batch_rewards(model, _gaits(rng, 2, 1), OPTS)
+        again = mj.batch_rewards(MODEL, _gaits(rng, 2, 1), OPTS)
     assert kernel.traces == n
     chex.assert_shape([first, again], (2,))
     # a stacked model of the same batch is a new (model-batched) signature: one more trace, then none
@@ -45,12 +43,11 @@ def test_batch_rewards_traces_once_per_shape():
 def test_gradient_kernel_traces_once_per_shape():
     rng = np.random.default_rng(1)
     kernel = gradients.batched_gradient_kernel
-    model = mj.make_model(1, "H", "HM-4")
     reverse = BatchedAdjoint()
-    gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=reverse)
+    gradients.batch_reward_and_grad(MODEL, _gaits(rng, 2, 1), OPTS, reverse=reverse)
     n = kernel.traces
-    v, gm, gg = gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=reverse)
-    gradients.batch_reward_and_grad(model, _gaits(rng, 2, 1), OPTS, reverse=BatchedAdjoint(block=ADJOINT_BLOCK))  # equal config
+    v, gm, gg = gradients.batch_reward_and_grad(MODEL, _gaits(rng, 2, 1), OPTS, reverse=reverse)
+    gradients.batch_reward_and_grad(MODEL, _gaits(rng, 2, 1), OPTS, reverse=BatchedAdjoint(block=ADJOINT_BLOCK))  # equal config
     assert kernel.traces == n
     chex.assert_shape([v, gm.ca, gg.frequency], (2,))
     chex.assert_shape(gg.amplitude, (2, 1))

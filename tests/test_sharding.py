@@ -24,6 +24,7 @@ import numpy as np
 
 import mubot_jax as mj
 from mubot_jax.physics import gradients
+from test_transforms import MODEL, OPTS  # the model and swim CODE uses: that file compiled their gradient
 
 CODE = r"""
 import json
@@ -99,9 +100,7 @@ def test_sharded_batch_equals_unsharded_on_two_host_devices():
     # and every reward and partial derivative is the one swimmer's, unsharded, in this process
     assert out["grad_seen"] == [[[6], 2]]
     amplitude, phase, frequency = (np.asarray(x) for x in out["gaits"])  # a Gait's leaves, in field order
-    model = mj.make_model(1, "H", "HM-4")
-    opts = mj.SimOptions(dt=4e-3, duration=0.2, window=0.1)
-    singles = [gradients.reward_and_grad(model, mj.Gait(amplitude[b], phase[b], frequency[b]), opts) for b in range(5)]
+    singles = [gradients.reward_and_grad(MODEL, mj.Gait(amplitude[b], phase[b], frequency[b]), OPTS) for b in range(5)]
     plain = [np.stack(leaves) for leaves in zip(*(jax.tree_util.tree_leaves(s) for s in singles))]
     assert len(out["grad"]) == len(plain) > 10
     for g_sharded, g_plain in zip(out["grad"], plain):

@@ -36,8 +36,9 @@ def test_junit_rows_carry_outcome_and_file(tmp_path):
     junit = tmp_path / "j.xml"
     junit.write_text('<testsuites><testsuite><testcase classname="tests.test_a" name="t1" time="1.5"/>'
                      '<testcase classname="tests.test_a" name="t2" time="0.5"><skipped/></testcase>'
-                     '<testcase classname="tests.test_b" name="t3" time="2"><failure/></testcase></testsuite></testsuites>')
+                     '<testcase classname="tests.test_b" name="t3" time="2"><failure/></testcase>'
+                     '<testcase classname="tests.test_b.TestK" name="t4[x]" time="1"/></testsuite></testsuites>')
     rows = ts._tests(junit)
     assert [(r["id"], r["file"], r["seconds"], r["outcome"]) for r in rows] == [
         ("tests/test_a.py::t1", "test_a.py", 1.5, "passed"), ("tests/test_a.py::t2", "test_a.py", 0.5, "skipped"),
-        ("tests/test_b.py::t3", "test_b.py", 2.0, "failed")]
+        ("tests/test_b.py::t3", "test_b.py", 2.0, "failed"), ("tests/test_b.py::TestK::t4[x]", "test_b.py", 1.0, "passed")]
