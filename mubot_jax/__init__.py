@@ -19,6 +19,12 @@ All of them compose with ``jax.jit``, ``jax.vmap`` and ``jax.grad``; the gradien
 
     grad = jit(jax.grad(lambda e: reward(model, Gait(e, gait.phase, gait.frequency), SimOptions())))
 
+A results folder of ``sweep``, ``explore``, ``pareto`` or ``reproduce`` comes back as a tidy table
+with units in its column names, the settings and the software that made it::
+
+    res = load_study("results/sweep")    # res.table: a pandas.DataFrame if installed, else a dict
+    res.table["speed_cm_s"], res.units["speed_cm_s"], res.settings["amplitude_max"]
+
 Gradients: :mod:`mubot_jax.physics.gradients`; optimisers: :mod:`mubot_jax.optimise` (gradient
 co-design of gait and design: :func:`optimize_codesign`, :mod:`mubot_jax.optimise.codesign`); running
 studies (sweep, explore, Pareto front): :mod:`mubot_jax.study`; their figures and movies:
@@ -47,9 +53,10 @@ _EXPORTS = {
     "simulate": ".physics.rollout",
     "HYDRO_PRESETS": ".study.cases", "STIFFNESS_PRESETS_NMM": ".study.cases", "make_model": ".study.cases",
     "ModelOptions": ".study.settings", "SearchProtocol": ".study.settings",
+    "StudyResults": ".study.results", "load_study": ".study.results",
     "jit": ".xla",
 }
-_SUBPACKAGES = ("defaults", "checks", "io", "trajectory_file", "xla", "physics", "optimise", "study", "presentation",
+_SUBPACKAGES = ("defaults", "checks", "io", "provenance", "trajectory_file", "xla", "physics", "optimise", "study", "presentation",
                 "campaign", "commands", "cli")
 
 __all__ = list(sorted(_EXPORTS))  # a list literal type, as __all__ must be

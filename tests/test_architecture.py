@@ -1,5 +1,5 @@
 """The package is layered (docs/architecture.md): cli → commands → campaign → presentation → study →
-optimise → physics → xla → the ground floor (defaults, checks, io, trajectory_file).
+optimise → physics → xla → the ground floor (defaults, checks, io, provenance, trajectory_file).
 Every import of a package module must point to the same layer or one below it, the module graph
 must have no cycle, EPHE must not know the simulator, and no module may use another module's
 private names.  Checked on the source (imports inside functions included)."""
@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "mubot_jax"
 #: the floors, bottom to top; the ground floor's modules (no JAX) may import each other
-LAYERS = [("defaults", "checks", "io", "trajectory_file"), ("xla",), ("physics",), ("optimise",), ("study",),
+LAYERS = [("defaults", "checks", "io", "provenance", "trajectory_file"), ("xla",), ("physics",), ("optimise",), ("study",),
           ("presentation",), ("campaign",), ("commands",), ("cli",)]
 
 
@@ -117,12 +117,14 @@ def test_no_import_cycle():
 
 def test_the_settings_and_the_ground_floor_load_without_jax():
     """The command line builds and checks a study's settings before JAX loads: the ground floor,
-    the protocol and model options, and the explore grid import no JAX."""
+    the protocol and model options, and the explore grid import no JAX; nor does reading a results
+    folder back (``load_study``)."""
     import subprocess
     import sys
 
     code = ("import sys; import mubot_jax.defaults, mubot_jax.checks, mubot_jax.io, mubot_jax.trajectory_file, "
-            "mubot_jax.study.settings, mubot_jax.study.grid, mubot_jax.commands.study_args; "
+            "mubot_jax.provenance, mubot_jax.study.settings, mubot_jax.study.grid, mubot_jax.commands.study_args; "
+            "mubot_jax.load_study('tests/data/explore_quick_flat_settings', frame=False); "
             "from mubot_jax.study.settings import SearchProtocol, ModelOptions; "
             "SearchProtocol.quick(rollouts=6); ModelOptions(pressure_planes='no_nose'); "
             "print(sorted(m for m in sys.modules if m == 'jax' or m.startswith('jax.')))")

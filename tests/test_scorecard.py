@@ -251,6 +251,24 @@ def test_c1_midline_wavelength_is_graded_beside_the_joint_lag_one():
     assert "midline fit:" in sc.sweep_text(c1)
 
 
+def test_c1_head_ward_waves_are_counted_not_averaged():
+    """A wave running head-ward (λ < 0) is no body wavelength: averaging signed λ gave a quick
+    sweep's "-54.9 ± 70 cm".  Such cases leave the statistics and are graded as a share."""
+    head_ward = lambda k: k["noa"] == 2  # noqa: E731  (12 of 36 cases)
+    cases = edit(paper_like(), head_ward, set_wavelength(lambda k: -0.3))
+    c1 = sc.scorecard(cases)["claims"]["C1"]
+    assert c1["measured"]["n_cases"] == 24 and c1["measured"]["n_head_ward"] == 12
+    assert c1["measured"]["wavelength_cm_mean"] == pytest.approx(12.0)  # the tail-ward cases' λ alone
+    assert [p["part"] for p in c1["parts"]][0] == "direction" and c1["parts"][0]["grade"] == "near"  # 24/36
+    assert c1["verdict"] == "partly" and "head-ward wave (λ < 0, left out) in 12/36" in c1["this_sweep"]
+    assert "-" not in c1["this_sweep"].split(" cm")[0]
+    # every wave head-ward: no wavelength to grade, the direction fails
+    c1 = sc.scorecard(edit(paper_like(), ALL, set_wavelength(lambda k: -0.3)))["claims"]["C1"]
+    assert c1["verdict"] == "not" and c1["this_sweep"].startswith("no tail-ward wave")
+    # every wave tail-ward: no direction part, so it cannot dilute the others
+    assert "direction" not in [p["part"] for p in sc.scorecard(paper_like())["claims"]["C1"]["parts"]]
+
+
 def test_c3_the_fitted_speed_is_not_graded():
     # the paper's fastest case at twice its speed (a cap fitted on another target) changes no part
     cases = edit(paper_like(), lambda k: (k["noa"], k["hm"], k["stiffness"]) == (6, "HM-4", "H"), scale_speed(2.0))

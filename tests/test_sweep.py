@@ -58,6 +58,7 @@ def test_quick_sweep_files_and_fields(quick_dir):
         assert cfg["frequency_min"] < g["frequency_Hz"] < cfg["frequency_max"] and 0 <= g["phase_cycles"][1] < 1
         assert len(rp["learning_curve"]["max_reward"]) == 2
         assert np.isfinite(rp["final_speed_cm_s"])
+
         assert rp["final_speed_BL_s"] == pytest.approx(rp["final_speed_m_s"] / d["case"]["body_length_m"])
         a = rp["analysis"]
         assert set(a["thrust_total_N"]) == set(MECHANISMS)
@@ -86,6 +87,19 @@ def test_quick_sweep_files_and_fields(quick_dir):
         c = cases[i]["case"]
         assert (f"| {tag} case | NoA {c['noa']} {c['hm']} {c['stiffness']}: {speeds[i]:.3g} cm/s" in md), tag
     assert "NoA 6 HM-4 H: 13.3 cm/s, 0.6 BL/s" in md and "NoA 2 HM-2 H: 4.32 cm/s, 0.37 BL/s" in md
+
+
+def test_a_folder_records_the_software_that_made_it_and_reads_back(quick_dir):
+    from mubot_jax import load_study, provenance
+    rec = provenance.software()
+    assert json.loads((quick_dir / "settings.json").read_text())["software"] == rec
+    assert json.loads((quick_dir / "finished.json").read_text())["software"] == rec
+    md = (quick_dir / "summary.md").read_text()
+    assert md.rstrip().endswith("keep the records).") and provenance.software_line(rec) in md.split("## Software")[1]
+    res = load_study(quick_dir, frame=False)
+    assert res.kind == "sweep" and res.software == rec and len(res) == 4  # 2 cases × 2 repeats
+    assert res.settings == json.loads((quick_dir / "settings.json").read_text())["settings"]
+    assert sorted(set(res.table["hm"])) == ["HM-3", "HM-4"] and res.table["best_repeat"].sum() == 2
 
 
 def test_results_csv_has_one_number_per_cell_and_no_always_zero_columns(quick_dir):

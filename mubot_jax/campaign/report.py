@@ -14,6 +14,7 @@ import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
 from ..io import atomic_write_bytes, atomic_write_json, ensure_folder, save_figure
+from ..provenance import software_markdown
 from ..defaults import STROUHAL_BAND, WATER_KINEMATIC_VISCOSITY
 from ..study.cases import HM_ORDER, PAPER, STIFFNESS_ORDER
 from .scorecard import markdown_table, scorecard, sweep_text, verdict_text
@@ -28,7 +29,7 @@ SCORECARD_HEADING = "## Claims scorecard"
 EFFICIENCY_HEADING = "## Efficiency of the best gaits"
 #: The heading of the Strouhal and Reynolds numbers.
 SWIMMING_NUMBERS_HEADING = "## Strouhal and Reynolds numbers of the best gaits"
-#: The heading of the certified optima, the last section of summary.md.
+#: The heading of the certified optima (followed only by the software record in summary.md).
 OPTIMA_HEADING = "## Certified optima"
 
 
@@ -285,8 +286,17 @@ def summary_markdown(out, cases, card=None) -> str:
                              f"{p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
     wl = np.array([value_or_nan(s["wavelength_m"]) for s in S]) * 100
     wps = np.array([value_or_nan(s["waves_per_segment"]) for s in S])
-    lines.append(f"| wavelength, mean ± sd over cases | {format_number(np.nanmean(wl))} ± {format_number(np.nanstd(wl), 2)} cm | ≈ 12 cm |")
-    lines.append(f"| waves per segment | {format_number(np.nanmean(wps))} ± {format_number(np.nanstd(wps), 2)} | ≈ 0.25 |")
+    # over the tail-ward waves only: a head-ward one (λ < 0) is no body wavelength, and signed
+    # wavelengths average to nonsense (the scorecard's C1 counts them the same way)
+    tail = wl > 0
+    left_out = int(np.sum(np.isfinite(wl) & ~tail))
+    note = f" ({left_out} head-ward wave{'s' * (left_out != 1)} left out)" if left_out else ""
+    wl, wps = wl[tail], wps[tail]
+
+    def mean_sd(x, unit=""):
+        return (f"{format_number(np.mean(x))} ± {format_number(np.std(x), 2)}{unit}" if x.size else "–")
+    lines.append(f"| wavelength, mean ± sd over cases{note} | {mean_sd(wl, ' cm')} | ≈ 12 cm |")
+    lines.append(f"| waves per segment | {mean_sd(wps)} | ≈ 0.25 |")
     lines += ["", "## Which mechanism balances friction (largest positive mean thrust besides friction)", "",
               "| HM | this sweep (cases where it is the largest) | paper |", "| --- | --- | --- |"]
     for hm in HM_ORDER:
@@ -319,6 +329,7 @@ def summary_markdown(out, cases, card=None) -> str:
     lines += efficiency_markdown(cases)
     lines += swimming_numbers_markdown(cases)
     lines += optima_markdown(cases)
+    lines += software_markdown(out)
     return "\n".join(lines)
 
 

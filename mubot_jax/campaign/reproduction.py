@@ -27,6 +27,7 @@ from pathlib import Path
 from .calibration import case_speed_cm_s, fit_cap_bracketing
 from .experiments import run_experiments
 from .experiments import markdown as experiments_markdown
+from ..provenance import software
 from ..io import DamagedFile, atomic_write_bytes, atomic_write_json, ensure_folder, folder_lock, read_json
 from ..study.cases import PAPER, case_label, case_name
 from .report import load_cases, write_report
@@ -175,7 +176,7 @@ def _reproduce_locked(base, out, names, wanted_exp, progress, command) -> dict:
     exp = {k: (exp or {})[k] if k in (exp or {}) else old_exp[k] for k in EXPERIMENT_KEYS
            if k in (exp or {}) or k in old_exp} or None
     result = {**rows, **({"experiments": exp} if exp is not None else {})}
-    atomic_write_json(out / "reproduction.json", result)
+    atomic_write_json(out / "reproduction.json", {**result, "software": software()})
     md = markdown(rows, command)
     if exp is not None and "default" in rows:
         cap = rows["default"]["fit"]["amplitude_max_V"]

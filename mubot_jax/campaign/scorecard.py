@@ -238,6 +238,11 @@ def _wavelength(cases, field):
             seg = _num(_case(c).get("segment_length_m"))
             wps = seg / lam if seg is not None and lam != 0 else None
         rows.append((c, lam * 100, wps))  # λ in cm
+    # λ < 0 is a wave running head-ward (a standing wave has |λ| → ∞): the claim is about the
+    # tail-ward body wave, and a mean over both signs is no wavelength at all, so the statistics
+    # are over tail-ward waves and the others are counted (and graded, "direction")
+    n_all = len(rows)
+    rows = [r for r in rows if r[1] > 0]
     lam_cm = [r[1] for r in rows]
     wps = [r[2] for r in rows if r[2] is not None]
     p_lam, p_wps = PAPER["wavelength_cm"], PAPER["waves_per_segment"]
@@ -257,7 +262,11 @@ def _wavelength(cases, field):
             means = [statistics.fmean(v) for v in by.values()]
             effects[factor] = (max(means) - min(means)) / abs(mean)
     worst = max(effects, key=effects.get) if effects else None
-    parts = [
+    parts = [] if len(rows) == n_all else [
+        _part("direction", len(rows) / n_all, grade_fraction(len(rows), n_all),
+              "direction: share of cases whose body wave runs tail-ward (λ > 0); graded only when one "
+              f"does not; pass ≥ {FRACTION_PASS:.3g}, near ≥ {FRACTION_NEAR:.3g}")]
+    parts += [
         _part("level", level, grade_at_most(level, WAVELENGTH_LEVEL_PASS, WAVELENGTH_LEVEL_NEAR),
               f"level: worse relative error of mean λ vs {p_lam:g} cm and mean waves/segment vs {p_wps:g}; "
               f"pass ≤ {WAVELENGTH_LEVEL_PASS:g}, near ≤ {WAVELENGTH_LEVEL_NEAR:g}"),
@@ -270,7 +279,7 @@ def _wavelength(cases, field):
               f"pass ≤ {WAVELENGTH_FACTOR_PASS:g}, near ≤ {WAVELENGTH_FACTOR_NEAR:g}"),
     ]
     measured = {
-        "definition": field, "n_cases": len(rows), "wavelength_cm_mean": mean, "wavelength_cm_sd": sd,
+        "definition": field, "n_cases": len(rows), "n_head_ward": n_all - len(rows), "wavelength_cm_mean": mean, "wavelength_cm_sd": sd,
         "wavelength_cm_min": min(lam_cm) if lam_cm else None, "wavelength_cm_max": max(lam_cm) if lam_cm else None,
         "wavelength_cv": cv, "waves_per_segment_mean": mean_wps, "factor_effects": effects,
         "largest_factor": worst,
@@ -278,7 +287,10 @@ def _wavelength(cases, field):
     lo, hi = measured["wavelength_cm_min"], measured["wavelength_cm_max"]
     text = (f"{_g(mean)} ± {_g(sd, 2)} cm ({_g(lo)}–{_g(hi)}), "
             f"{_g(mean_wps, 2)} waves/seg; CV {_g(cv, 2)}"
-            + (f"; {worst} moves mean λ by {effects[worst]:.0%}" if worst else "")) if rows else "no finite wavelength"
+            + (f"; {worst} moves mean λ by {effects[worst]:.0%}" if worst else "")) if rows else (
+        "no tail-ward wave" if n_all else "no finite wavelength")
+    if n_all > len(rows):
+        text += f"; head-ward wave (λ < 0, left out) in {n_all - len(rows)}/{n_all}"
     return measured, parts, text
 
 

@@ -44,6 +44,7 @@ def register(subparsers) -> None:
 
 def run(args) -> int:
     from ..io import atomic_write_json, ensure_folder, save_figure
+    from ..provenance import software
     from ..study.settings import PARETO_PROTOCOL
 
     weights = list(args.weights)
@@ -74,7 +75,8 @@ def run(args) -> int:
               f"{res.energy_per_metre_J_m[i]:8.3f} {res.cost_of_transport[i]:8.3f}  {'*' if res.front[i] else ''}")
     doc = {"noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"], "seed": protocol.seed,
            "updates": protocol.updates, "rollouts": protocol.rollouts, "elite": protocol.elite,
-           "duration": protocol.duration, "window": protocol.window, "dt": protocol.dt, **res.to_dict()}
+           "duration": protocol.duration, "window": protocol.window, "dt": protocol.dt, **res.to_dict(),
+           "software": software()}
     atomic_write_json(os.path.join(out, "pareto.json"), doc)
     save_figure(pareto_figure(res, title=f"Pareto front, NoA {model.noa} {hm} {labels['stiffness']}: "
                                          "one EPHE search per power weight w ((m/s)/W)"),

@@ -39,6 +39,7 @@ from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, gait_to_vector, vector_to_gait
 from ..physics.model import Model, stack_models
 from ..physics.rollout import batch_rewards
+from ..provenance import software
 from ..xla import watch_compiles
 from .analysis import analyze
 from ..io import (DamagedFile, atomic_write_bytes, atomic_write_json, clear_stale_temp_files, ensure_folder,
@@ -121,7 +122,8 @@ def check_settings(out: Path, settings, legacy: dict | None = None) -> dict:
         # (a temp file alone is the leftover of a crash during this very write, and the lock is
         # this run's own: the folder is ours)
         raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
-    atomic_write_json(path, {"hash": d_hash, "settings": d})
+    # what created the folder rides beside the settings, outside their digest (mubot_jax.provenance)
+    atomic_write_json(path, {"hash": d_hash, "settings": d, "software": software()})
     return d
 
 
@@ -640,7 +642,9 @@ class Study:
             rec = json.loads((out / FINISHED_FILE).read_text())
         except (OSError, ValueError):
             return False
-        return rec == self.finished_marker() and (out / "results.csv").is_file()
+        marker = self.finished_marker()
+        return (isinstance(rec, dict) and {k: rec.get(k) for k in marker} == marker
+                and (out / "results.csv").is_file())
 
 
 def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: int | None = None,
@@ -678,7 +682,7 @@ def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: i
             return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
                     **summary}
         records = study.finalise(out, groups, log=log if progress else None)
-        atomic_write_json(out / FINISHED_FILE, study.finished_marker())
+        atomic_write_json(out / FINISHED_FILE, {**study.finished_marker(), "software": software()})
         wall = time.perf_counter() - t0
         rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
         summary = study.summarise(out, records)
