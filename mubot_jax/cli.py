@@ -66,10 +66,20 @@ class _CompileNotices:
         if event == "/jax/compilation_cache/cache_hits":
             self.hits += 1
 
+    def _print(self, line):
+        """One line above any progress bar on the stream (tqdm clears and redraws the bars), so a
+        notice never breaks into a bar's line; plain print when no bar library is loaded."""
+        if "tqdm" in sys.modules:
+            from tqdm.auto import tqdm  # the class the study's bars are made with
+
+            tqdm.write(line, file=self.stream)
+            self.stream.flush()
+        else:
+            print(line, file=self.stream, flush=True)
+
     def _announce(self, what):
         self._announced = True
-        print(f"compiling {what}… (once per shape; the next run loads it from the compile cache)",
-              file=self.stream, flush=True)
+        self._print(f"compiling {what}… (once per shape; the next run loads it from the compile cache)")
 
     def __call__(self, event, name, seconds):
         what = self.NAMES.get(name, name)
@@ -88,7 +98,7 @@ class _CompileNotices:
             self._timer = None
             if self._announced:
                 how = "loaded from the compile cache" if self.hits > self._hits0 else "compiled"
-                print(f"{what}: {how} in {seconds:.1f} s", file=self.stream, flush=True)
+                self._print(f"{what}: {how} in {seconds:.1f} s")
 
 
 def is_compile_notice(line: str) -> bool:

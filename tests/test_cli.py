@@ -345,6 +345,34 @@ def test_a_slow_compile_is_announced_with_its_time():
     assert all(is_compile_notice(ln) for ln in lines)
 
 
+def test_compile_notices_go_above_a_progress_bar_not_into_it(monkeypatch):
+    """A notice printed while a bar is drawn on the same stream gets a line of its own: the bar is
+    cleared, the notice written and the bar redrawn below it (before, it was glued to the bar)."""
+    import io
+
+    import jax.numpy as jnp
+    from tqdm.auto import tqdm
+
+    from mubot_jax import xla
+    from mubot_jax.cli import _CompileNotices
+
+    monkeypatch.setenv("TQDM_MININTERVAL", "0")  # draw every update, so the stream shows each step
+    stream = io.StringIO()
+    notices = _CompileNotices(stream)
+    notices.DELAY_S = 0.0
+    bar = tqdm(total=2, desc="EPHE updates", file=stream)
+    bar.update(1)
+    with xla.watch_compiles(notices):
+        xla.jit(lambda x: jnp.cos(x) * 3)(jnp.ones(4)).block_until_ready()
+    bar.update(1)
+    bar.close()
+    visible = [ln.rsplit("\r", 1)[-1] for ln in stream.getvalue().split("\n")]  # what a terminal shows
+    notices_seen = [ln for ln in visible if "compil" in ln]
+    assert len(notices_seen) == 2 and all(ln.startswith(("compiling <lambda>", "<lambda>: compiled"))
+                                          for ln in notices_seen), visible
+    assert visible[-2].startswith("EPHE updates: 100%")  # the bar is redrawn below the notices
+
+
 def _printed_speed_cm_s(text: str) -> float:
     return float([ln for ln in text.splitlines() if ln.startswith("speed:")][0].split()[1])
 

@@ -307,7 +307,7 @@ def test_non_dominated_filter_on_constructed_points():
         non_dominated([1.0, 2.0], [1.0])
 
 
-def test_pareto_front_end_to_end(tmp_path):
+def test_pareto_front_end_to_end(tmp_path, capsys):
     """Two weights × 5 rollouts × 1 update: each weight's numbers are its mean gait's speed and
     power (re-evaluated here), J = U − w·P̄_el, and the front is the filter of the numbers; the
     figure and the CLI run."""
@@ -331,12 +331,19 @@ def test_pareto_front_end_to_end(tmp_path):
         pareto_front(m, [0.1], dataclasses.replace(TINY, objective=UNIT), updates=1, config=cfg)
     with pytest.raises(ValueError, match="weights"):
         pareto_front(m, [-0.1], TINY, updates=1, config=cfg)
+    seen = []
+    pareto_front(m, [0.0, 0.5], TINY, updates=2, config=cfg, callback=lambda *a: seen.append(a))
+    assert [(d, n) for d, n, _ in seen] == [(1, 2), (2, 2)] and all(b.shape == (2,) for _, _, b in seen)
+    assert np.all(seen[1][2] >= seen[0][2])  # the best so far of each search
     out = tmp_path / "front"
+    capsys.readouterr()
     assert main(["pareto", "--noa", "2", "--stiffness", "H", "--hm", "3", "--duration", "0.2", "--window", "0.1",
                  "--weights", "0,0.5", "--updates", "1", "--rollouts", "5", "--elite", "2", "--out", str(out),
                  "--quiet-compile"]) == 0
+    assert "EPHE updates (all weights)" in capsys.readouterr().err  # a progress bar while it searches
     stored = json.loads((out / "pareto.json").read_text())
     assert stored["weights"] == [0.0, 0.5] and (out / "pareto.png").stat().st_size > 0
+    assert stored["software"]["mubot_jax"] == mj.__version__
 
 
 # ---- the command line ------------------------------------------------------------------------------------

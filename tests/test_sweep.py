@@ -89,6 +89,27 @@ def test_quick_sweep_files_and_fields(quick_dir):
     assert "NoA 6 HM-4 H: 13.3 cm/s, 0.6 BL/s" in md and "NoA 2 HM-2 H: 4.32 cm/s, 0.37 BL/s" in md
 
 
+def test_the_bar_shows_the_best_speed_so_far(tmp_path, monkeypatch):
+    """The bar's "best=" is the best rollout of the running group so far, so it never falls: the
+    best of each update alone (what it showed before) falls between updates of this very run."""
+    import io
+    import re
+
+    from mubot_jax.study.settings import SearchProtocol
+    from mubot_jax.study.sweep import SweepSettings, run_sweep
+
+    monkeypatch.setenv("TQDM_MININTERVAL", "0")  # draw every update
+    stream = io.StringIO()
+    settings = SweepSettings.quick(protocol=SearchProtocol.quick(updates=6))
+    run_sweep(settings, tmp_path / "bar", progress=True, log=stream)
+    shown = [float(x) for x in re.findall(r"best=([-0-9.]+)cm/s", stream.getvalue())]
+    per_update = np.load(tmp_path / "bar" / "checkpoints" / "noa2.npz")["curve_max_reward"].max(axis=1) * 100
+    assert np.any(np.diff(per_update) < 0)  # the run is one in which an update's best falls
+    assert shown and np.all(np.diff(shown) >= 0), shown
+    # every drawn value is the best so far after some update, to the bar's two decimals
+    assert set(shown) <= {round(float(v), 2) for v in np.maximum.accumulate(per_update)}
+
+
 def test_a_folder_records_the_software_that_made_it_and_reads_back(quick_dir):
     from mubot_jax import load_study, provenance
     rec = provenance.software()

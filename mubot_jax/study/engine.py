@@ -290,7 +290,9 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
         n_roll += s_count * m
         if pbar is not None:
             pbar.update(1)
-            pbar.set_postfix(noa=noa, best=f"{np.nanmax(curves['max_reward'][u]) * 100:.2f}cm/s")
+            # the best rollout of this group so far (resumed updates included): it only rises
+            best = np.nanmax(curves["max_reward"][:u + 1]) if np.isfinite(curves["max_reward"][:u + 1]).any() else np.nan
+            pbar.set_postfix(noa=noa, best=f"{best * 100:.2f}cm/s")
         if budget is not None:
             budget[0] -= 1
         if callback is not None:

@@ -93,7 +93,7 @@ def _check_weights(weights) -> np.ndarray:
 
 def pareto_front(model: Model, weights=PARETO_WEIGHTS, options: SimOptions = SimOptions(), key=None, *,
                  updates: int = PARETO_UPDATES, config: ephe.EPHEConfig | None = None,
-                 cost: str = "cost_of_transport") -> ParetoResult:
+                 cost: str = "cost_of_transport", callback=None) -> ParetoResult:
     """EPHE for every power weight on one case (module doc) and the front of the results.
 
     Args:
@@ -105,6 +105,9 @@ def pareto_front(model: Model, weights=PARETO_WEIGHTS, options: SimOptions = Sim
       updates: EPHE updates per search (a small budget by default, :data:`PARETO_UPDATES`).
       config: EPHE settings (default: :data:`PARETO_ROLLOUTS` rollouts, best half).
       cost: what the front minimises beside maximising U (:data:`COSTS`).
+      callback: called as ``callback(done, updates, best_m_s)`` after each update (``best_m_s``:
+        (S,) the best sampled speed of each search so far) — how the command draws its progress
+        bar; the function itself prints nothing.
 
     Returns:
       :class:`ParetoResult`.
@@ -130,6 +133,8 @@ def pareto_front(model: Model, weights=PARETO_WEIGHTS, options: SimOptions = Sim
         states, _, _, rewards = ephe_update(states, keys, model, options, config, power_weights=w)
         r = np.asarray(rewards)
         best = np.maximum(best, np.where(np.isfinite(r), r, -np.inf).max(axis=1))
+        if callback is not None:
+            callback(u + 1, updates, np.where(np.isfinite(best), best, np.nan))
     gaits = numpy_gait(z_gaits(states.mean, config))
     # evaluated padded to the update's S·M batch: the shape the kernels compiled for
     m = config.rollouts
