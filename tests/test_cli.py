@@ -212,11 +212,35 @@ def test_cli_optimize_usage_errors(tmp_path):
     assert run_cli(["optimize", "--hm", "HM-9", "--steps", "1"]) == 2
 
 
+def test_one_word_per_iteration_kind(capsys):
+    """EPHE updates are --updates in optimize too (as in sweep and explore), gradient steps --steps;
+    the old --steps with --method ephe is read as --updates with a warning.  Checked before JAX."""
+    import argparse
+
+    from mubot_jax.cli import build_parser
+    from mubot_jax.commands import UsageError
+    from mubot_jax.commands.optimize import check_args
+
+    parse = build_parser().parse_args
+    args = parse(["optimize", "--method", "ephe", "--steps", "7"])
+    check_args(args)
+    assert (args.updates, args.steps) == (7, None) and "read as --updates" in capsys.readouterr().err
+    for argv, word in ((["--method", "ephe", "--steps", "2", "--updates", "3"], "drop --steps"),
+                       (["--method", "grad", "--updates", "3"], "takes --steps"),
+                       (["--codesign", "fin_length", "--updates", "3"], "takes --steps")):
+        with pytest.raises(UsageError, match=word):
+            check_args(parse(["optimize", *argv]))
+    args = parse(["optimize", "--method", "ephe", "--updates", "5"])
+    check_args(args)
+    assert (args.updates, args.steps) == (5, None) and capsys.readouterr().err == ""
+    assert isinstance(args, argparse.Namespace)
+
+
 def test_cli_optimize_ephe_writes_json(tmp_path, capsys):
     """The optimize command runs EPHE on a custom model (R, C_a/C_p, cap, band given) and writes the
     best gait in the package's one gait schema, which ``mj.gait_from_dict`` reads back."""
     out = tmp_path / "best.json"
-    rc = main(["optimize", "--method", "ephe", "--noa", "1", "--steps", "2", "--rollouts", "4",
+    rc = main(["optimize", "--method", "ephe", "--noa", "1", "--updates", "2", "--rollouts", "4",
                "--duration", "0.2", "--window", "0.1", "--resistance", "8", "--ca", "0.9", "--cp", "0.4",
                "--amplitude-max", "2", "--frequency-band", "1,2", "--out", str(out)])
     assert rc == 0
@@ -384,7 +408,7 @@ def test_optimize_output_feeds_simulate_and_animate_with_gait(tmp_path, capsys):
     best = tmp_path / "best.json"
     swim = ["--duration", "0.4", "--window", "0.2"]
     robot = ["--noa", "1", "--hm", "3", "--cf", "0.1"]
-    assert run_cli(["optimize", "--method", "ephe", *robot, *swim, "--quiet-compile", "--steps", "1",
+    assert run_cli(["optimize", "--method", "ephe", *robot, *swim, "--quiet-compile", "--updates", "1",
                     "--rollouts", "4", "--out", str(best)]) == 0
     doc = json.loads(best.read_text())
     assert doc["model"]["ca"] == 1.0 and doc["model"]["cp"] == 0.5 and doc["model"]["cf"] == 0.1

@@ -390,7 +390,7 @@ def test_optimize_with_a_power_objective_writes_it_and_the_gaits_cost(tmp_path, 
 
     out = tmp_path / "best.json"
     assert main(["optimize", "--method", "ephe", "--noa", "2", "--stiffness", "H", "--hm", "3", "--duration", "0.2",
-                 "--window", "0.1", "--steps", "1", "--rollouts", str(B_FD), "--elite", "4",
+                 "--window", "0.1", "--updates", "1", "--rollouts", str(B_FD), "--elite", "4",
                  "--objective", "power-weighted", "--power-weight", "1", "--out", str(out), "--quiet-compile"]) == 0
     printed = capsys.readouterr().out
     assert "objective: power-weighted" in printed and "P̄_el" in printed

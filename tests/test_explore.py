@@ -30,6 +30,12 @@ def test_ranges_lists_and_labels():
     assert G.parse_axis("stiffness=h,M,0.1") == ("stiffness", ("H", "M", 0.1))
     assert G.parse_axis("fin-ratio=1") == ("fin_ratio", (1.0,))
     assert G.parse_axis("cap=2:2:1") == ("cap", (2.0,))
+    # the flags' words name the same axes (one vocabulary with --amplitude-max, --fin-stiffness-ratio)
+    assert G.parse_axis("amplitude-max=2,2.5") == G.parse_axis("cap=2,2.5")
+    assert G.parse_axis("fin_stiffness_ratio=1") == ("fin_ratio", (1.0,))
+    assert G.parse_axis("aspect_ratio=3") == ("ar", (3.0,))
+    with pytest.raises(ValueError, match="amplitude_max for cap"):
+        G.parse_axis("amplitude=2")
 
 
 def test_the_accepted_ranges_hold_every_value_the_docs_and_presets_use():

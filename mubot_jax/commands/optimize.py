@@ -5,13 +5,14 @@ Example::
 
     mubot-jax optimize --method grad --noa 4 --stiffness H --hm 3 --steps 100 --restarts 4 \\
         --seed 0 --out best.json
-    mubot-jax optimize --method ephe --noa 4 --stiffness H --hm 3 --steps 40 --out best.json
+    mubot-jax optimize --method ephe --noa 4 --stiffness H --hm 3 --updates 40 --out best.json
     mubot-jax optimize --codesign joint_stiffness,fin_stiffness_ratio \\
         --design-bounds joint_stiffness=0.00025:0.002 --design-bounds fin_stiffness_ratio=1:8 \\
         --noa 4 --hm 4 --steps 60 --restarts 8 --out codesign.json
 
-``--steps`` is the number of EPHE updates (M = --rollouts rollouts each) or of gradient steps
-(each evaluates the reward and gradient of every restart).  See docs/gradients.md.  ``--codesign``
+``--updates`` is the number of EPHE updates (M = --rollouts rollouts each; the word sweep and
+explore use), ``--steps`` the number of gradient steps (each evaluates the reward and gradient of
+every restart).  See docs/gradients.md.  ``--codesign``
 moves design fields of the robot with the gait, each restart its own design (gradient ascent only;
 docs/codesign.md).
 
@@ -51,8 +52,10 @@ def register(subparsers) -> None:
     add_objective_args(p)
     b = p.add_argument_group("gait bounds (both methods)")
     add_bounds_args(b)
+    p.add_argument("--updates", type=positive_int_type, default=None,
+                   help=f"EPHE updates, --method ephe (default {d.DEFAULT_UPDATES}; as in sweep and explore)")
     p.add_argument("--steps", type=positive_int_type, default=None,
-                   help=f"EPHE updates (default {d.DEFAULT_UPDATES}) or gradient steps (default {d.DEFAULT_STEPS})")
+                   help=f"gradient steps, --method grad and --codesign (default {d.DEFAULT_STEPS})")
     p.add_argument("--restarts", type=positive_int_type, default=None,
                    help=f"independent searches / gradient restarts (default {d.EPHE_RESTARTS} for ephe, "
                         f"{d.GRAD_RESTARTS} for grad)")
@@ -101,8 +104,24 @@ def _bound_type(text):
         raise argparse.ArgumentTypeError(str(exc)) from None
 
 
+def _iterations(args) -> None:
+    """One word per kind of iteration, as sweep and explore say it: ``--updates`` counts EPHE
+    updates, ``--steps`` gradient steps.  ``--steps`` with ``--method ephe`` (this command's old
+    spelling) is still read as ``--updates``, with a warning."""
+    ephe_run = args.method == "ephe" and args.codesign is None
+    if not ephe_run and args.updates is not None:
+        raise UsageError("--updates counts EPHE updates (--method ephe); gradient ascent takes --steps")
+    if ephe_run and args.steps is not None:
+        if args.updates is not None:
+            raise UsageError("--method ephe counts EPHE updates with --updates; drop --steps")
+        print("mubot-jax optimize: warning: --steps with --method ephe is read as --updates, the word sweep and "
+              "explore use; write --updates (--steps will mean gradient steps only)", file=sys.stderr)
+        args.updates, args.steps = args.steps, None
+
+
 def check_args(args) -> None:
     """Checks across flags, run by the CLI after parsing and before JAX loads (one line, exit 2)."""
+    _iterations(args)
     if args.codesign is None:
         if args.design_bounds or args.design_lr is not None:
             raise UsageError("--design-bounds and --design-lr need --codesign FIELD[,FIELD…]")
@@ -135,7 +154,7 @@ def _check_work(args) -> None:
     band = bounds_from_args(args)
     check_resolution(band.get("frequency_max", ephe.FREQUENCY_MAX), options.dt, "the top of --frequency-band")
     if args.method == "ephe":
-        steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
+        steps = ps.DEFAULT_UPDATES if args.updates is None else args.updates
         restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
         batch = restarts * args.rollouts
         # one update holds every rollout's state, model and gait on the device (a few kB each)
@@ -184,7 +203,7 @@ def run(args) -> int:
     if args.codesign is not None:
         return _run_codesign(args, model, labels, options, key, bounds)
     if args.method == "ephe":
-        steps = ps.DEFAULT_UPDATES if args.steps is None else args.steps
+        steps = ps.DEFAULT_UPDATES if args.updates is None else args.updates
         restarts = ps.DEFAULT_RESTARTS if args.restarts is None else args.restarts
         elite = args.elite if args.elite is not None else default_elite(args.rollouts)
         config = ephe.EPHEConfig(noa=model.noa, rollouts=args.rollouts, elite=elite, **bounds)

@@ -37,6 +37,9 @@ PARAMETERS: Mapping[str, tuple] = {
     "resistance": ("coil resistance R (Eq. 1)", "ohm", (_d.COIL_RESISTANCE,), 0.0, True),
     "cap": ("voltage amplitude cap e_max of the gaits (Eq. 14)", "V", (_d.AMPLITUDE_MAX,), 0.0, True),
 }
+#: the flags' and the Python API's names of the axes that the grid spells shorter: either word
+#: names the axis (folders keep the short one, so that their settings and point names stay)
+ALIASES: Mapping[str, str] = {"amplitude_max": "cap", "fin_stiffness_ratio": "fin_ratio", "aspect_ratio": "ar"}
 #: the value a parameter takes when it is not an axis of the grid (the paper's design, NoA 4, H, HM-4)
 FIXED = {"noa": 4, "stiffness": "H", "fin_ratio": _d.FIN_STIFFNESS_RATIO, "ar": _d.PAPER_AR, "hm": "HM-4",
          "ca": None, "cp": None, "cf": _d.PAPER_CF, "cd": _d.PAPER_CD, "resistance": _d.COIL_RESISTANCE,
@@ -119,8 +122,10 @@ def parse_axis(spec: str) -> tuple:
         raise ValueError(f"grid axis {spec!r} must be NAME=VALUES (e.g. stiffness=0.02:0.12:12 or noa=2,4,6)")
     name, body = (s.strip() for s in spec.split("=", 1))
     name = name.lower().replace("-", "_")
+    name = ALIASES.get(name, name)
     if name not in PARAMETERS:
-        raise ValueError(f"unknown grid parameter {name!r}; known: {', '.join(PARAMETERS)}")
+        raise ValueError(f"unknown grid parameter {name!r}; known: {', '.join(PARAMETERS)} "
+                         f"(or {', '.join(f'{a} for {n}' for a, n in ALIASES.items())})")
     if not body:
         raise ValueError(f"grid axis {name} has no values")
     if ":" in body:
