@@ -307,6 +307,32 @@ def test_non_dominated_filter_on_constructed_points():
         non_dominated([1.0, 2.0], [1.0])
 
 
+def test_pareto_labels_do_not_collide():
+    """Weights whose points lie close together get labels that do not overlap (they were all put
+    right-above their point); a point with no free place joins its neighbour's label."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+    from matplotlib.text import Annotation
+
+    from mubot_jax.study.pareto import ParetoResult
+
+    w = np.array([0.0, 0.01, 0.02, 0.05, 0.1, 0.2, 0.5, 1.0])
+    speed = np.array([0.10, 0.0999, 0.0998, 0.0997, 0.0996, 0.08, 0.0799, 0.0798])
+    cot = np.array([30.0, 29.95, 29.9, 29.85, 29.8, 20.0, 19.98, 19.96])
+    n = len(w)
+    gaits = mj.stack_gaits([mj.make_gait([1.0, 1.0], [0.0, 0.5], 2.0)] * n)
+    res = ParetoResult(weights=w, speed_m_s=speed, electrical_power_W=cot / 10, energy_per_metre_J_m=cot,
+                       cost_of_transport=cot, objective_m_s=speed, best_sampled_m_s=speed, gaits=gaits,
+                       front=np.ones(n, bool), cost="cost_of_transport", mass_kg=0.01)
+    fig = pareto_figure(res)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    labels = [a for a in fig.axes[0].texts if isinstance(a, Annotation)]
+    boxes = [a.get_window_extent(renderer) for a in labels]
+    assert not [(i, j) for i in range(len(boxes)) for j in range(i) if boxes[i].overlaps(boxes[j])]
+    named = sorted(float(v) for a in labels for v in a.get_text().removeprefix("w=").split(", "))
+    assert named == sorted(w.tolist())  # every weight is named once
+
+
 def test_pareto_front_end_to_end(tmp_path, capsys):
     """Two weights × 5 rollouts × 1 update: each weight's numbers are its mean gait's speed and
     power (re-evaluated here), J = U − w·P̄_el, and the front is the filter of the numbers; the

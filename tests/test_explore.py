@@ -268,6 +268,34 @@ def test_line_figure_marks_the_papers_samples():
     assert sorted(t.get_text() for t in ax.texts) == ["H", "L", "M"]
 
 
+def test_every_line_of_the_line_figure_is_its_own(tmp_path):
+    """A second grid axis (fin_ratio beside stiffness, two HMs) gives every line its own colour or
+    style, and every line of a panel is in the figure's legend (its values were all one colour)."""
+    from matplotlib.colors import to_hex
+
+    from mubot_jax.presentation.explore_figures import lines_figure
+
+    def record(k, g, hm, v):
+        rep = {"final_speed_cm_s": v, "final_speed_BL_s": v / 20, "analysis": {"waves_per_segment": 0.2}}
+        return {"point": {"name": f"k{k}g{g}{hm}", "noa": 4, "hm": hm, "k_hat_nmm": k, "stiffness": k, "fin_ratio": g},
+                "summary": {"speed_cm_s": v, "speed_BL_s": v / 20, "waves_per_segment": 0.2,
+                            "thrust_total_N": {"added_mass": 0.0, "pressure": 1e-3, "friction": -1e-3, "drag": 0.0}},
+                "repeats": [rep, rep]}
+
+    ks, gs, hms = (0.02, 0.04, 0.06), (1.0, 3.0, 5.0), ("HM-3", "HM-4")
+    grid = (("noa", (4,)), ("stiffness", ks), ("fin_ratio", gs), ("hm", hms))
+    fig = lines_figure([record(k, g, h, 5 + k + g) for k in ks for g in gs for h in hms], grid)
+    for ax in fig.axes:
+        if not ax.get_visible():
+            continue
+        # the data lines: a line style and markers (not the error bars' caps, not the paper's marks)
+        looks = [(to_hex(ln.get_color()), ln.get_linestyle(), ln.get_marker()) for ln in ax.get_lines()
+                 if ln.get_linestyle() != "None" and ln.get_marker() not in ("", "None", None, "_")]
+        assert len(looks) == len(gs) * len(hms) and len(set(looks)) == len(looks), looks
+        assert len({(c, s) for c, s, _ in looks}) == len(looks)  # colour or style alone already differs
+    assert len(fig.legends[0].get_texts()) == len(gs) * len(hms)
+
+
 QUICK_FLAT = Path(__file__).parent / "data" / "explore_quick_flat_settings"
 
 
@@ -289,8 +317,10 @@ def test_a_folder_written_with_flat_settings_is_reanalysed_once_then_served_as_f
     env = {k: v for k, v in os.environ.items() if not k.startswith("JAX_")}  # float32, as users run it
 
     def explore():
+        # the folder's cap (the package's default when it was written)
         run = subprocess.run([sys.executable, "-m", "mubot_jax.cli", "explore", "--quick", "--no-progress",
-                              "--out", str(out)], capture_output=True, text=True, env=env, timeout=600)
+                              "--amplitude-max", "2.49", "--out", str(out)], capture_output=True, text=True,
+                             env=env, timeout=600)
         assert run.returncode == 0, run.stderr
         return run.stderr
 

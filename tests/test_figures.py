@@ -21,7 +21,8 @@ from mubot_jax.physics.diagnostics import MECHANISMS
 from mubot_jax.campaign import report
 from mubot_jax.presentation import sweep_figures
 from mubot_jax.presentation.animation import GIF_MAX_FPS, frame_plan, gif_durations, render, swim_title
-from mubot_jax.presentation.style import MECHANISM_COLOURS, MECHANISM_LABELS, TICK_CODE_NOTE, mechanism_label
+from mubot_jax.presentation.style import (HM_COLOURS, MECHANISM_COLOURS, MECHANISM_LABELS, TICK_CODE_NOTE,
+                                          mechanism_label)
 from mubot_jax.study.sweep import read_case
 from test_scorecard import diverged, paper_like
 
@@ -83,10 +84,38 @@ def test_one_colour_and_one_label_per_mechanism_in_every_figure(cases):
     assert labels <= set(seen)  # both rows labelled, in words
     for mech in (*MECHANISMS, "spring"):
         assert seen[mechanism_label(mech)] == {to_hex(MECHANISM_COLOURS[mech])}, mech  # drag: one colour in both rows
-    fig7 = sweep_figures.fig7_drag_distribution(cases)
-    drag_lines = [ln for ax in fig7.axes for ln in ax.get_lines() if ln.get_label().startswith("HM-")]
-    assert drag_lines and {to_hex(ln.get_color()) for ln in drag_lines} == {to_hex(MECHANISM_COLOURS["drag"])}
     assert len(set(MECHANISM_COLOURS.values())) == len(MECHANISM_COLOURS)
+
+
+def test_fig7_tells_every_hm_apart_and_runs_noa_upwards(cases):
+    """Each panel's lines differ in colour *and* line style, one per HM (the HM colours of Figs.
+    4–5), and the panels run NoA 2, 4, 6 left to right as in Figs. 4–6 (all were drag-green, HM
+    only as marker fill, and the panels ran 6, 4, 2)."""
+    fig7 = sweep_figures.fig7_drag_distribution(cases)
+    for ax in fig7.axes:
+        lines = [ln for ln in ax.get_lines() if ln.get_label().startswith("HM-")]
+        assert len(lines) == 4
+        assert {ln.get_label(): to_hex(ln.get_color()) for ln in lines} == {h: to_hex(c) for h, c in HM_COLOURS.items()}
+        assert len({ln.get_linestyle() for ln in lines}) == 4 and len({ln.get_marker() for ln in lines}) == 4
+    rows = {}
+    for ax in fig7.axes:
+        rows.setdefault(round(ax.get_position().y0, 3), []).append(ax)
+    for row in rows.values():
+        titles = [ax.get_title() for ax in sorted(row, key=lambda a: a.get_position().x0)]
+        assert [int(t.split(",")[0].split()[1]) for t in titles] == [2, 4, 6], titles
+
+
+def test_fig5_legends_sit_above_the_bars(cases):
+    """No legend covers a bar (the NoA 6 bars, on the right, were under the legend)."""
+    from matplotlib.backends.backend_agg import FigureCanvasAgg
+
+    fig = sweep_figures.fig5_wavelength(cases)
+    renderer = FigureCanvasAgg(fig).get_renderer()
+    fig.draw(renderer)
+    for ax in fig.axes:
+        box = ax.get_legend().get_window_extent(renderer)
+        bars = [p.get_window_extent(renderer) for p in ax.patches if np.isfinite(p.get_height()) and p.get_height()]
+        assert bars and not [b for b in bars if b.overlaps(box)]
 
 
 @pytest.mark.parametrize("name", list(sweep_figures.FIGURES))

@@ -97,6 +97,29 @@ def _share(record, mech) -> float:
     return t[mech] / -t["friction"]
 
 
+#: the markers that tell the values of a second grid axis apart (the first has the x axis)
+OTHER_MARKERS = ("o", "s", "^", "D", "v", "P", "X", "*", "<", ">")
+
+
+def _line_styles(lines) -> dict:
+    """``{line key: (colour, line style, marker)}``: every line of the figure differs from every other
+    in colour or line style (and marker): colour by NoA — and by the other axes' values when the
+    grid has any (each (NoA, other values) its own colour: the values of a second axis were all one
+    colour before) —, line style by HM, marker by the other axes' values."""
+    noas = sorted({k[0] for k in lines})
+    others = sorted({k[2] for k in lines}, key=str)
+    combos = sorted({(k[0], k[2]) for k in lines}, key=str)
+    styles = {}
+    for key in lines:
+        noa, hm, other = key
+        if len(others) > 1:  # the qualitative tab10 cycle over every (NoA, other values)
+            colour = f"C{combos.index((noa, other)) % 10}"
+        else:
+            colour = NOA_COLOURS[noas.index(noa) % len(NOA_COLOURS)]
+        styles[key] = (colour, HM_STYLES.get(hm, "-"), OTHER_MARKERS[others.index(other) % len(OTHER_MARKERS)])
+    return styles
+
+
 def lines_figure(records, grid):
     """Each quantity against the (first) continuous axis, a line per NoA × HM (× other values)."""
     along = continuous_axes(grid)[0]
@@ -106,11 +129,11 @@ def lines_figure(records, grid):
     nrows = -(-n // ncols)
     fig, axes = new_figure(nrows, ncols, (4.2 * ncols, 3.2 * nrows))
     lines = _groups(records, grid, along)
-    noas = sorted({k[0] for k in lines})
+    look = _line_styles(lines)
     for (title, key), ax in zip(panels, axes.flat):
         for (noa, hm, other), recs in lines.items():
             xs = [_x(r, along) for r in recs]
-            colour = NOA_COLOURS[noas.index(noa) % len(NOA_COLOURS)]
+            colour, ls, marker = look[(noa, hm, other)]
             label = f"NoA {noa}, {hm}" + "".join(f", {k} {v:g}" for k, v in other)
             if key in ("speed_cm_s", "speed_BL_s"):
                 reps = np.array([_repeat_values(r, key) for r in recs])
@@ -118,10 +141,10 @@ def lines_figure(records, grid):
                     mean, sd = np.nanmean(reps, axis=1), np.nanstd(reps, axis=1)
                 best = np.array([np.nan if r["summary"][key] is None else r["summary"][key] for r in recs], float)
                 ax.errorbar(xs, mean, yerr=sd, color=colour, ls="none", capsize=2, lw=0.8)
-                ax.plot(xs, best, color=colour, ls=HM_STYLES.get(hm, "-"), marker="o", ms=3, label=label)
+                ax.plot(xs, best, color=colour, ls=ls, marker=marker, ms=4, label=label)
             else:
                 ys = np.array([np.nan if r["summary"].get(key) is None else r["summary"][key] for r in recs], float)
-                ax.plot(xs, ys, color=colour, ls=HM_STYLES.get(hm, "-"), marker="o", ms=3, label=label)
+                ax.plot(xs, ys, color=colour, ls=ls, marker=marker, ms=4, label=label)
         ax.set_title(title, fontsize=9)
         ax.set_xlabel(AXIS_LABELS.get(along, along))
         _mark_paper(ax, along, [_x(r, along) for r in records])
@@ -136,8 +159,8 @@ def lines_figure(records, grid):
         for (noa, hm, other), recs in lines.items():
             xs = [_x(r, along) for r in recs]
             ys = [_share(r, mech) for r in recs]
-            ax.plot(xs, ys, color=NOA_COLOURS[noas.index(noa) % len(NOA_COLOURS)], ls=HM_STYLES.get(hm, "-"),
-                    marker="o", ms=3)
+            colour, ls, marker = look[(noa, hm, other)]
+            ax.plot(xs, ys, color=colour, ls=ls, marker=marker, ms=4)
         ax.axhline(0, color="k", lw=0.5)
         ax.set_title(f"share of friction balanced by {mechanism_label(mech)}", fontsize=9,
                      color=MECHANISM_COLOURS[mech])

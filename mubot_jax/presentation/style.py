@@ -44,8 +44,10 @@ assert set(MECHANISMS) <= set(MECHANISM_COLOURS) and set(MECHANISMS) <= set(MECH
 
 #: Colour of each hydrodynamic model of Table I (ordinal: plasma, dark to light).
 HM_COLOURS = {"HM-1": "#0d0887", "HM-2": "#9c179e", "HM-3": "#ed7953", "HM-4": "#e8b000"}
-#: Marker of each hydrodynamic model (Fig. 7).
+#: Marker and line style of each hydrodynamic model (Fig. 7's lines: colour, marker and style all
+#: say the HM, so the lines stay apart in grey print and for colour-blind readers).
 HM_MARKERS = {"HM-1": "^", "HM-2": "s", "HM-3": "D", "HM-4": "o"}
+HM_STYLES = {"HM-1": ":", "HM-2": "-.", "HM-3": "--", "HM-4": "-"}
 #: Line style of each stiffness preset (H high, M medium, L low).
 STIFFNESS_STYLES = {"H": "-", "M": "--", "L": ":"}
 STIFFNESS_WORDS = {"H": "high", "M": "medium", "L": "low"}

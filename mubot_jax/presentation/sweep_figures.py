@@ -13,7 +13,7 @@ import numpy as np
 
 from ..physics.diagnostics import MECHANISMS
 from ..study.cases import HM_ORDER, PAPER, STIFFNESS_ORDER, case_label, case_name
-from .style import (HM_COLOURS, HM_MARKERS, MECHANISM_COLOURS, STIFFNESS_STYLES, TICK_CODE_NOTE, case_code,
+from .style import (HM_COLOURS, HM_MARKERS, HM_STYLES, MECHANISM_COLOURS, STIFFNESS_STYLES, TICK_CODE_NOTE, case_code,
                     efficiency_label, mechanism_label, new_figure, stiffness_label)
 
 
@@ -165,7 +165,12 @@ def fig5_wavelength(cases):
     axs[1].axhline(PAPER["waves_per_segment"], color="k", ls="--", lw=0.8,
                    label=f"paper ≈ {PAPER['waves_per_segment']:g}")
     for ax in axs:
-        ax.legend(fontsize=7, ncol=5, loc="lower right")
+        # above the bars, not over them: room at the top as Fig. 4 makes it (the NoA 6 bars are on
+        # the right, where the legend sat before)
+        finite = [b.get_height() for b in ax.patches if np.isfinite(b.get_height())]
+        top = max([*finite, PAPER["wavelength_cm"] if ax is axs[0] else PAPER["waves_per_segment"], 1e-9])
+        ax.set_ylim(bottom=min(0.0, min(finite, default=0.0)), top=1.45 * top)
+        ax.legend(fontsize=7, ncol=6, loc="upper left")
     fig.suptitle("Fig. 5: wavelength of the optimised gaits (best repeat; dashed: paper)")
     tick_note(fig)
     return fig
@@ -217,21 +222,21 @@ def fig6_thrust_torque(cases):
 
 def fig7_drag_distribution(cases):
     """Fig. 7: drag thrust on each link (H head, B body, P peduncle, T tail fin), one panel per
-    stiffness and NoA, one line per HM (in the drag colour of Fig. 6, HM by marker and shade)."""
+    stiffness and NoA (NoA 2, 4, 6 left to right, as Figs. 4–6), one line per HM in its colour,
+    marker and line style (the HM colours of Figs. 4–5)."""
     noas = sorted({c["case"]["noa"] for c in cases})
     sts = [s for s in STIFFNESS_ORDER if any(c["case"]["stiffness"] == s for c in cases)]
     fig, axs = new_figure(len(sts), len(noas), (4 * len(noas), 3 * len(sts)))
-    drag = MECHANISM_COLOURS["drag"]
     for i, st in enumerate(sts):
-        for j, n in enumerate(sorted(noas, reverse=True)):  # paper: NoA 6, 4, 2 left to right
+        for j, n in enumerate(noas):  # NoA order as in every other figure (the paper's Fig. 7 runs 6, 4, 2)
             ax = axs[i, j]
             for c in cases:
                 if c["case"]["noa"] != n or c["case"]["stiffness"] != st:
                     continue
                 d = c["summary"]["drag_thrust_per_link_N"] or []
                 hm = c["case"]["hm"]
-                ax.plot(range(len(d)), [value_or_nan(v) * 1e3 for v in d], color=drag, marker=HM_MARKERS[hm], ms=5,
-                        mfc=HM_COLOURS[hm], mec=drag, lw=1.2, label=hm)
+                ax.plot(range(len(d)), [value_or_nan(v) * 1e3 for v in d], color=HM_COLOURS[hm],
+                        ls=HM_STYLES[hm], marker=HM_MARKERS[hm], ms=5, lw=1.4, label=hm)
             # the paper (Sec. III-B, Fig. 7): the fin's drag thrust is negligible except NoA 2 / HM-1
             exc = PAPER["fin_drag_exception"]
             note = f"paper: fin T ≈ 0 except {exc['hm']}" if n == exc["noa"] else "paper: fin T ≈ 0"
