@@ -5,7 +5,8 @@ The device count must be fixed before JAX initialises its backend, and tests/con
 imported JAX in this process, so the check runs in a subprocess with
 ``XLA_FLAGS=--xla_force_host_platform_device_count=2``, in float64.  An odd batch (5 over 2 devices)
 exercises the padding; a second call with one model per rollout (``stack_models``) exercises the
-padding of batched model leaves.  A spy on the jitted core records what it was given, so the test
+padding of batched model leaves; a gradient call whose shared model leaves arrive replicated over
+both devices (as a co-design step builds them) must reuse the compiled kernel.  A spy on the jitted core records what it was given, so the test
 also proves that the sharded call really was split over both devices (the gradient kernel's spy
 likewise).  The sharded gradients are compared with each swimmer's ``reward_and_grad`` computed in
 this process, at tests/test_transforms.py's model and swim, so that kernel is loaded from the test
@@ -71,6 +72,16 @@ gradients.batched_gradient_kernel = grad_spy
 flat = lambda t: [np.asarray(x).tolist() for x in jax.tree_util.tree_leaves(t)]
 out["grad"] = flat(gradients.batch_reward_and_grad(shared, gaits, opts, shard=True))
 out["grad_seen"] = grad_seen
+# the shared model leaves as a jitted map of sharded inputs returns them (a co-design step builds
+# its models so): replicated over both devices.  The call must reuse the kernel compiled above
+from jax.sharding import Mesh, NamedSharding, PartitionSpec
+from mubot_jax import xla
+replicated = NamedSharding(Mesh(np.array(jax.local_devices()), ("batch",)), PartitionSpec())
+shared_rep = jax.tree_util.tree_map(lambda x: jax.device_put(x, replicated), shared)
+compiled = []
+with xla.watch_compiles(lambda event, name, s: compiled.append(name) if event == "start" else None):
+    out["grad_again"] = flat(gradients.batch_reward_and_grad(shared_rep, gaits, opts, shard=True))
+out["compiled_again"] = compiled
 out["gaits"] = flat(gaits)
 out["dtype"] = str(np.asarray(mj.batch_rewards(shared, gaits, opts, shard=False)).dtype)
 print("RESULT " + json.dumps(out))
@@ -98,7 +109,10 @@ def test_sharded_batch_equals_unsharded_on_two_host_devices():
         np.testing.assert_allclose(sharded, plain, rtol=1e-12, atol=0)
     # the gradient API splits the same way (5 -> 6 over 2 devices), returns B = 5 rows per leaf,
     # and every reward and partial derivative is the one swimmer's, unsharded, in this process
-    assert out["grad_seen"] == [[[6], 2]]
+    assert out["grad_seen"] == [[[6], 2], [[6], 2]]
+    # however the shared leaves arrive (built on the host, or replicated by a jitted map), the
+    # gradient kernel compiles once: the second placement compiled it again before
+    assert out["compiled_again"] == [] and out["grad_again"] == out["grad"]
     amplitude, phase, frequency = (np.asarray(x) for x in out["gaits"])  # a Gait's leaves, in field order
     singles = [gradients.reward_and_grad(MODEL, mj.Gait(amplitude[b], phase[b], frequency[b]), OPTS) for b in range(5)]
     plain = [np.stack(leaves) for leaves in zip(*(jax.tree_util.tree_leaves(s) for s in singles))]

@@ -369,10 +369,14 @@ def split_over_devices(model: Model, gaits: Gait, shard: bool = True) -> tuple[M
         x = jnp.asarray(x)
         return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
-    sharding = NamedSharding(Mesh(np.array(devices), ("batch",)), PartitionSpec("batch"))
+    mesh = Mesh(np.array(devices), ("batch",))
+    sharding, replicated = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
     gaits = jax.device_put(jax.tree_util.tree_map(padded, gaits), sharding)
+    # the shared leaves replicated over the same devices: left as they came, they were on one device
+    # when built on the host and replicated when a jitted map of sharded inputs built them, and
+    # each placement compiled the kernel again (a co-design's second step recompiled its gradient)
     model = jax.tree_util.tree_map(
-        lambda x, a: x if a is None else jax.device_put(padded(x), sharding), model, axes
+        lambda x, a: jax.device_put(x, replicated) if a is None else jax.device_put(padded(x), sharding), model, axes
     )
     return model, gaits
 
