@@ -49,29 +49,40 @@ def test_markdown_lists_every_claim_and_variant():
     assert "`mubot-jax reproduce`" in md
 
 
-def test_bracketing_stops_when_a_step_moves_the_speed_away(tmp_path, monkeypatch):
-    """Speed that falls as the cap rises past its best (joints folding over): the search stops after
-    the first step away from the target, tries the other side of the start once, and fits no cap
-    when that moves away too, saying why, instead of stepping on."""
-    def speed_of(cap):  # a peak of 11.9 cm/s at 2.68 V, below the 13.3 target
-        return 11.9 - 4.0 * abs(cap - 2.68)
+def test_the_fit_brackets_the_best_speed_found_at_or_below_each_cap(tmp_path, monkeypatch):
+    """The optimum over the gait box cannot slow down as the cap rises (a larger cap's box holds
+    every gait of a smaller one), so a trial slower than one at a smaller cap is a search that
+    missed its optimum: the fit brackets the best speed found at or below each cap.  (Before, such
+    a trial was read as the joints folding over, and a bracket on the falling side fitted a cap.)"""
+    def fake(speed_of):
+        monkeypatch.setattr(calibration, "case_speed_cm_s",
+                            lambda folder, *case: speed_of(float(folder.name[len("e_max_"):-1])))
 
-    monkeypatch.setattr(calibration, "run_sweep", lambda s, folder, **kw: folder.mkdir(parents=True))
-    monkeypatch.setattr(calibration, "case_speed_cm_s",
-                        lambda folder, *case: speed_of(float(folder.name[len("e_max_"):-1])))
-    res = calibration.fit_cap_bracketing(TINY, tmp_path, start=2.68, target_cm_s=13.3, case=CASE, progress=False)
-    assert [t["amplitude_max_V"] for t in res["trials"]] == [2.68, 3.35, 2.144]
-    assert res["amplitude_max_V"] is None and res["note"].count("moved away") == 2
-    # a peak above the target below the start: the way back down finds the bracket
-    monkeypatch.setattr(calibration, "case_speed_cm_s",
-                        lambda folder, *case: 14.0 - 4.0 * abs(float(folder.name[len("e_max_"):-1]) - 2.2))
-    back = calibration.fit_cap_bracketing(TINY, tmp_path / "back", start=2.68, target_cm_s=13.3, case=CASE,
+    monkeypatch.setattr(calibration, "run_sweep", lambda s, folder, **kw: folder.mkdir(parents=True, exist_ok=True))
+    # searches that fail above 2.68 V (what the literal stiffness reading met): 16.3 cm/s at 2.68 V and
+    # 9.7 at 3.35 V.  The falling side is no bracket: the fit steps down until the best speed found
+    # at or below a cap falls under the target
+    speed = lambda cap: 9.7 if cap > 3 else 10.0 + 2.0 * cap if cap < 2 else 15.4 + (cap - 2.0)  # noqa: E731
+    fake(speed)
+    res = calibration.fit_cap_bracketing(TINY, tmp_path / "a", start=2.68, target_cm_s=13.3, case=CASE, progress=False)
+    assert [t["amplitude_max_V"] for t in res["trials"]] == [2.68, 2.144, 1.715, 1.372]
+    lo, hi = speed(1.372), speed(1.715)
+    assert res["amplitude_max_V"] == pytest.approx(1.372 + (13.3 - lo) / (hi - lo) * (1.715 - 1.372), abs=0.006)
+    assert res["envelope_note"] is None  # no trial slower than a smaller cap's here
+    # a failed search above the start: the envelope keeps the better speed, the stop is said
+    fake(lambda cap: 11.9 - 4.0 * abs(cap - 2.68))  # a peak of 11.9 cm/s at 2.68 V, below the target
+    miss = calibration.fit_cap_bracketing(TINY, tmp_path / "b", start=2.68, target_cm_s=13.3, case=CASE,
                                           progress=False)
-    assert [t["amplitude_max_V"] for t in back["trials"]] == [2.68, 3.35, 2.144]
-    assert back["note"] is None and 2.144 < back["amplitude_max_V"] < 2.68
-    ok = calibration.fit_cap_bracketing(TINY, tmp_path / "ok", start=2.68, target_cm_s=11.0, case=CASE,
-                                        progress=False)  # above the peak's other side: down from 2.68 brackets
-    assert ok["note"] is None and ok["amplitude_max_V"] is not None
+    assert [t["amplitude_max_V"] for t in miss["trials"]] == [2.68, 3.35, 2.144, 1.715]
+    assert miss["amplitude_max_V"] is None and "stopped rising" in miss["note"] and "no cap fits" in miss["note"]
+    assert [t["best_up_to_cm_s"] for t in miss["trials"]][:2] == [11.9, 11.9]
+    assert "the search at 3.35 V swam" in miss["envelope_note"]
+    # a smaller box holds a faster gait than the start's search found: found below the start
+    fake(lambda cap: 14.0 - 4.0 * abs(cap - 2.2))
+    back = calibration.fit_cap_bracketing(TINY, tmp_path / "c", start=2.68, target_cm_s=13.3, case=CASE,
+                                          progress=False)
+    assert [t["amplitude_max_V"] for t in back["trials"]] == [2.68, 3.35, 2.144, 1.715]
+    assert back["note"] is None and 1.715 < back["amplitude_max_V"] < 2.144  # on the rising side, not above 2.2
 
 
 def test_a_subset_run_keeps_the_other_columns(tmp_path, monkeypatch):

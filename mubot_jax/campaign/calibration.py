@@ -156,9 +156,16 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
     ``target_cm_s`` (default: the paper's speed for it) under ``settings``' protocol.
     (:func:`fit_amplitude_cap` fits on a fixed grid; this search needs two or three trials.)
 
-    Trials at ``start``, then ``start·step^k`` upwards or downwards until two successive caps
-    bracket the target; linear interpolation between them.  Returns the trials and
-    ``amplitude_max_V`` (None if no bracket within ``max_steps``)."""
+    Trials at ``start``, then ``start·step^k`` upwards or downwards until two neighbouring caps
+    bracket the target; linear interpolation between them.  The optimum's speed cannot fall as the
+    cap rises: every amplitude runs from 0 to the cap, so a larger cap's gait box holds every gait
+    of a smaller one.  A trial that swims slower than one at a smaller cap is therefore a search
+    that missed an optimum its box holds (EPHE starts from amplitudes that scale with the cap, so
+    a large cap can start it where the joints fold over), and the bracket is taken on the best
+    speed found at or below each cap (``best_up_to_cm_s`` of each trial, and ``envelope_note``).
+    Upwards the search stops when a step finds nothing faster, then tries two steps below the start
+    (a smaller box may hold a gait the larger searches missed).  Returns the trials and
+    ``amplitude_max_V`` (None, with ``note``, if no bracket)."""
     out = Path(out)
     noa, stiffness, hm = case or FIT_CASE
     target = PAPER["fastest"]["speed_cm_s"] if target_cm_s is None else float(target_cm_s)
@@ -171,36 +178,53 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
         run_sweep(s, folder, progress=progress, log=None)
         speed = case_speed_cm_s(folder, noa, stiffness, hm)
         trials.append({"amplitude_max_V": cap, "speed_cm_s": speed})
-        return speed
+        return cap
 
-    def search(cap, speed, direction):
-        """Step from (cap, speed) until a bracket (returns the two caps and speeds) or a reason not to."""
-        for _ in range(max_steps):
-            nxt = cap * step**direction
-            s2 = trial(nxt)
-            if (s2 - target) * (speed - target) <= 0:
-                return (round(cap, 3), round(nxt, 3)), (speed, s2), None
-            if not abs(s2 - target) < abs(speed - target):
-                # the step moved the speed away from the target: speed is not monotonic in the cap
-                # here (e.g. joints folding over at large amplitude)
-                return None, None, (f"the speed moved away from {target:g} cm/s as the cap went from "
-                                    f"{cap:g} to {round(nxt, 3):g} V ({format_number(speed)} → "
-                                    f"{format_number(s2)} cm/s)")
-            cap, speed = nxt, s2
-        return None, None, f"no bracket of {target:g} cm/s within {max_steps} steps of ×{step:g}"
+    def best_up_to(cap):
+        """The best speed found at ``cap`` or below (the optimum over the box is at least that)."""
+        found = [t["speed_cm_s"] for t in trials if t["amplitude_max_V"] <= cap and math.isfinite(t["speed_cm_s"])]
+        return max(found) if found else -math.inf
+
+    def bracket():
+        caps = sorted({t["amplitude_max_V"] for t in trials})
+        for lo, hi in zip(caps, caps[1:]):
+            if best_up_to(lo) < target <= best_up_to(hi):
+                return (lo, hi), (best_up_to(lo), best_up_to(hi))
+        return None
+
+    def search(cap, direction, steps):
+        """Step from ``cap`` until a bracket, or a reason not to go on."""
+        for _ in range(steps):
+            nxt = trial(cap * step**direction)
+            found = bracket()
+            if found:
+                return found, None
+            if direction > 0 and not best_up_to(nxt) > best_up_to(cap):
+                return None, (f"the best speed found stopped rising below {target:g} cm/s "
+                              f"({format_number(best_up_to(cap))} cm/s at or below {cap:g} V, none faster at "
+                              f"{nxt:g} V)")
+            cap = nxt
+        return None, f"no bracket of {target:g} cm/s within {steps} steps of ×{step:g}"
 
     s0 = trial(float(start))
-    direction = 1.0 if s0 < target else -1.0
-    caps, speeds, note = search(float(start), s0, direction)
-    if caps is None and "moved away" in note:
-        # not monotonic: the other side of the start may still reach the target
-        caps, speeds, back = search(float(start), s0, -direction)
-        note = None if caps is not None else f"{note}; and {back}"
-    fitted = None if caps is None else interpolate_crossing(caps, speeds, target)
-    if caps is None:
+    up = best_up_to(s0) < target
+    found, note = search(s0, 1.0 if up else -1.0, max_steps)
+    if found is None and up:
+        found, back = search(s0, -1.0, 2)
+        note = None if found is not None else f"{note}; and below {s0:g} V: {back}"
+    fitted = None if found is None else interpolate_crossing(*found, target)
+    if found is None:
         note = f"{note}: no cap fits"
+    for t in trials:
+        t["best_up_to_cm_s"] = best_up_to(t["amplitude_max_V"])
+    missed = [t for t in trials if math.isfinite(t["speed_cm_s"]) and t["speed_cm_s"] < t["best_up_to_cm_s"]]
+    envelope_note = ("; ".join(
+        f"the search at {t['amplitude_max_V']:g} V swam {format_number(t['speed_cm_s'])} cm/s, slower than "
+        f"{format_number(t['best_up_to_cm_s'])} cm/s found at a smaller cap, whose gaits its box holds" for t in missed)
+        + ": the fit takes the best speed found at or below each cap") if missed else None
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
-            "amplitude_max_V": None if fitted is None else round(fitted, 2), "note": note}
+            "amplitude_max_V": None if fitted is None else round(fitted, 2), "note": note,
+            "envelope_note": envelope_note}
 
 
 def summarize_sweep(out) -> dict:

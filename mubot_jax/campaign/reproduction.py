@@ -117,6 +117,10 @@ def markdown(rows: dict, command: str) -> str:
                      f"{case_label(r['slowest']) + ' ' + format_number(r['slowest_cm_s']) if r.get('slowest') else '–'} | "
                      f"{format_number(sp.get('speed_cm_s'))} ({'–' if err is None else f'{100 * err:+.1f}%'}) |")
     lines.append("")
+    for n in names:  # a trial slower than one at a smaller cap is a search that missed its optimum
+        if rows[n]["fit"].get("envelope_note"):
+            lines += [f"*{rows[n].get('label', n)}*: {rows[n]['fit']['envelope_note']} (the optimum cannot "
+                      "slow down as the cap rises: a larger cap's gait box holds every gait of a smaller one).", ""]
     for n in names:  # a variant whose cap could not be fitted says why
         if rows[n]["fit"].get("amplitude_max_V") is None:
             lines += [f"No cap fitted for *{rows[n].get('label', n)}*: "
