@@ -62,11 +62,11 @@ DEFAULT_ROLLOUTS = 50  #: M, rollouts per EPHE update (paper Sec. III)
 DEFAULT_ELITE = 25  #: K, best rollouts used for the update (paper Sec. III)
 #: e_max, V: voltage amplitude cap (not in the paper) — the model's one fitted number.  Fitted so
 #: that the paper's fastest case (NoA 6 / HM-4 / H) swims at the paper's 13.3 cm/s under the paper's
-#: EPHE protocol, with R = 10 Ω, f in [0.5, 2.5] Hz and the default model (boundary pressure at the
-#: trailing edge): ``mubot-jax reproduce`` (docs/reproduction.md; trials 2.144 V → 12.12 cm/s and
-#: 2.68 V → 13.97 cm/s, interpolated).  The model before (pressure on every plane) fitted 2.68 V
-#: (docs/calibration.md).
-AMPLITUDE_MAX = 2.49
+#: EPHE protocol with each repeat refined to a certified optimum, R = 10 Ω, f in [0.5, 2.5] Hz and
+#: the default model (boundary pressure at the trailing edge): ``mubot-jax reproduce``
+#: (docs/reproduction.md; trials 2.144 V → 12.81 cm/s and 2.68 V → 14.83 cm/s, interpolated).
+#: Fitted on EPHE's final gaits alone, which are not optima, it was 2.49 V (docs/calibration.md).
+AMPLITUDE_MAX = 2.27
 #: how far from the paper's values the CLI lets a study vary a model parameter, as a factor either
 #: side (explore's grid axes, study.grid.RANGES; calibrate's voltage caps).  Three orders of
 #: magnitude leave every study of the model room (the default stiffness study spans a factor 8, the

@@ -448,7 +448,10 @@ def test_arguments_are_parsed_and_checked_before_jax_loads():
     proc = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, timeout=120)
     assert proc.returncode == 0, proc.stderr
     assert proc.stdout.strip().splitlines()[-1] == "False False", proc.stdout
-    assert "default 2,4,6" in proc.stdout and "default 2.49" in proc.stdout  # --help shows the API's defaults
+    from mubot_jax.defaults import AMPLITUDE_MAX
+
+    # --help shows the API's defaults
+    assert "default 2,4,6" in proc.stdout and f"default {AMPLITUDE_MAX:g}" in proc.stdout
 
 
 def test_the_cli_defaults_are_the_apis():

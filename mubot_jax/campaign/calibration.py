@@ -219,8 +219,8 @@ def fit_cap_bracketing(settings: SweepSettings, out, *, start: float, target_cm_
         t["best_up_to_cm_s"] = best_up_to(t["amplitude_max_V"])
     missed = [t for t in trials if math.isfinite(t["speed_cm_s"]) and t["speed_cm_s"] < t["best_up_to_cm_s"]]
     envelope_note = ("; ".join(
-        f"the search at {t['amplitude_max_V']:g} V swam {format_number(t['speed_cm_s'])} cm/s, slower than "
-        f"{format_number(t['best_up_to_cm_s'])} cm/s found at a smaller cap, whose gaits its box holds" for t in missed)
+        f"the search at {t['amplitude_max_V']:g} V swam {format_number(t['speed_cm_s'], 4)} cm/s, slower than "
+        f"{format_number(t['best_up_to_cm_s'], 4)} cm/s found at a smaller cap, whose gaits its box holds" for t in missed)
         + ": the fit takes the best speed found at or below each cap") if missed else None
     return {"case": case_name(noa, stiffness, hm), "target_cm_s": target, "trials": trials,
             "amplitude_max_V": None if fitted is None else round(fitted, 2), "note": note,
