@@ -82,7 +82,7 @@ def test_default_grid_is_the_stiffness_study_the_paper_asked_for():
     ("stiffness=1e30", "must be in 3.125e-05..62.5 N·mm/rad"),
     ("stiffness=0.01:1e30:3", "must be in 3.125e-05..62.5 N·mm/rad"),
     ("cd=1e308", "must be in 0..2250"),
-    ("cap=1e6", "must be in 0.00249..2490 V"),
+    ("cap=1e6", f"must be in {G.format_range('cap')}"),
     ("resistance=1e-9", "must be in 0.01..10000 ohm"),
     ("fin_ratio=1e9", "must be in 0.005..5000"),
     ("ar=1e-9", "must be in 0.002..2000"),
@@ -196,7 +196,7 @@ def test_streams_common_along_continuous_axes_and_table_one_codes_kept():
     (["--grid", "stiffness=0.01:0.2:1000", "--grid", "cd=0.1:5:1000"], "refused", False),
     (["--grid", "stiffness=1e30"], "must be in 3.125e-05..62.5 N·mm/rad", True),
     (["--grid", "noa=2", "--grid", "cd=1e308"], "must be in 0..2250", True),
-    (["--grid", "cap=1e6"], "must be in 0.00249..2490 V", True),
+    (["--grid", "cap=1e6"], f"must be in {G.format_range('cap')}", True),
 ])
 def test_cli_refuses_bad_grids_with_one_line(args, words, before_jax, tmp_path):
     """Exit 2, one line, nothing written; a bad axis is refused while parsing, before JAX loads."""
@@ -232,6 +232,14 @@ def test_cli_quick_writes_results_figures_and_summary(tmp_path, capsys):
     assert f"explore point {doc['point']['name']}" in said
     speed = float([ln for ln in said.splitlines() if ln.startswith("speed:")][0].split()[1])
     assert speed == pytest.approx(doc["summary"]["speed_cm_s"], abs=5e-4)  # printed to 1e-3 cm/s
+    # a finished folder is verified before it is served: results.json cut to one of its three points
+    # (it was served as "already finished", and the summary showed one point) is re-derived
+    good = (out / "results.json").read_bytes()
+    (out / "results.json").write_text(json.dumps({**index, "points": index["points"][:1]}))
+    capsys.readouterr()
+    assert main(["explore", "--quick", "--no-progress", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "results.json" in err and "re-analysing" in err and (out / "results.json").read_bytes() == good
 
 
 def test_the_result_counts_diverged_rollouts_per_point_over_its_repeats():

@@ -89,6 +89,37 @@ def test_quick_sweep_files_and_fields(quick_dir):
     assert "NoA 6 HM-4 H: 13.3 cm/s, 0.6 BL/s" in md and "NoA 2 HM-2 H: 4.32 cm/s, 0.37 BL/s" in md
 
 
+def test_a_finished_folder_is_verified_before_it_is_served(quick_dir, tmp_path, capsys):
+    """finished.json keeps the digests of results.csv and the case records: a file truncated,
+    edited or deleted after the sweep finished is re-derived from the checkpoints (saying so),
+    byte for byte, instead of being served as "already finished"; a file the sweep did not write
+    among its records is refused in one line."""
+    import shutil
+
+    finished = json.loads((quick_dir / "finished.json").read_text())
+    assert set(finished["files"]) == {"results.csv", "cases/noa2_H_HM-3.json", "cases/noa2_H_HM-4.json"}
+    out = tmp_path / "copy"
+    shutil.copytree(quick_dir, out)
+    good = {rel: (out / rel).read_bytes() for rel in finished["files"]}
+    record = json.loads(good["cases/noa2_H_HM-4.json"])
+    record["summary"]["speed_cm_s"] = 99.0  # a well-formed edit: it used to reach summary.md and Fig. 4
+    (out / "cases" / "noa2_H_HM-4.json").write_text(json.dumps(record))
+    (out / "results.csv").write_bytes(good["results.csv"][:40])  # truncated
+    capsys.readouterr()
+    assert main(["sweep", "--quick", "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "changed after the sweep finished: re-analysing" in err and "already finished" not in err
+    assert "cases/noa2_H_HM-4.json" in err and "results.csv" in err
+    assert {rel: (out / rel).read_bytes() for rel in good} == good  # the checkpoints' results, exactly
+    # served as finished once it matches again
+    assert main(["sweep", "--quick", "--out", str(out)]) == 0
+    assert "already finished" in capsys.readouterr().err
+    (out / "cases" / "noa2_H_HM-9.json").write_text("{}")
+    assert main(["sweep", "--quick", "--no-progress", "--out", str(out)]) == 2
+    err = capsys.readouterr().err.strip()
+    assert len(err.splitlines()) == 1 and "noa2_H_HM-9.json is not a file this sweep wrote" in err
+
+
 def test_the_bar_shows_the_best_speed_so_far(tmp_path, monkeypatch):
     """The bar's "best=" is the best rollout of the running group so far, so it never falls: the
     best of each update alone (what it showed before) falls between updates of this very run."""

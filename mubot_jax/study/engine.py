@@ -613,6 +613,10 @@ class Study:
     noun = "study"
     analysis_version = 1
     legacy_settings: dict = {}
+    #: what :meth:`finalise` writes, as globs under the folder.  ``finished.json`` keeps their
+    #: digests, and a finished folder is served only while they match: a file edited, truncated or
+    #: deleted after the study finished is re-derived from the checkpoints, saying so
+    derived_files: tuple = ("results.csv",)
 
     def __init__(self, settings):
         self.settings = settings
@@ -637,6 +641,29 @@ class Study:
 
     def finished_marker(self) -> dict:
         return {"settings_hash": settings_hash(self.settings.to_dict()), "analysis_version": self.analysis_version}
+
+    def derived_digests(self, out: Path) -> dict:
+        """``{path relative to out: sha256}`` of the files :attr:`derived_files` names."""
+        files = sorted({p for pattern in self.derived_files for p in out.glob(pattern) if p.is_file()})
+        return {p.relative_to(out).as_posix(): hashlib.sha256(p.read_bytes()).hexdigest() for p in files}
+
+    def changed_derived_files(self, out: Path) -> list:
+        """The derived files that differ from what finished the folder (edited, truncated, deleted),
+        by the digests in ``finished.json``; [] for a folder finished before digests were kept.
+        :class:`DamagedFile` for a file the study did not write where its records go (re-deriving
+        could not remove it, and the report would read it)."""
+        try:
+            kept = json.loads((out / FINISHED_FILE).read_text()).get("files")
+        except (OSError, ValueError, AttributeError):
+            return []
+        if not isinstance(kept, dict):
+            return []
+        now = self.derived_digests(out)
+        extra = sorted(set(now) - set(kept))
+        if extra:
+            raise DamagedFile(f"{out / extra[0]} is not a file this {self.noun} wrote; move it out of {out} "
+                              "and rerun the same command")
+        return sorted(k for k in kept if now.get(k) != kept[k])
 
     def is_marked_finished(self, out: Path) -> bool:
         """``finished.json`` of these settings and this analysis version, and ``results.csv``, exist."""
@@ -675,7 +702,14 @@ def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: i
                                           stop_after_updates=stop_after_updates, callback=callback, log=log)
         if stopped:
             return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-        records = study.finished_records(out, log) if n_roll == 0 and study.is_marked_finished(out) else None
+        records = None
+        if n_roll == 0 and study.is_marked_finished(out):
+            changed = study.changed_derived_files(out)
+            if changed and log is not None:
+                shown = ", ".join(changed[:3]) + (f" and {len(changed) - 3} more" if len(changed) > 3 else "")
+                print(f"{shown} in {out} changed after the {study.noun} finished: re-analysing the {study.noun} "
+                      "from its checkpoints (its records and results files are derived from them)", file=log)
+            records = None if changed else study.finished_records(out, log)
         if records is not None:
             # finished earlier and analysed by this version of the analysis: nothing to redo
             if log is not None:
@@ -684,7 +718,8 @@ def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: i
             return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
                     **summary}
         records = study.finalise(out, groups, log=log if progress else None)
-        atomic_write_json(out / FINISHED_FILE, {**study.finished_marker(), "software": software()})
+        atomic_write_json(out / FINISHED_FILE, {**study.finished_marker(), "files": study.derived_digests(out),
+                                                "software": software()})
         wall = time.perf_counter() - t0
         rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
         summary = study.summarise(out, records)

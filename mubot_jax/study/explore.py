@@ -276,6 +276,8 @@ def load_points(out) -> list:
 class ExploreStudy(engine.Study):
     """An explore grid as a study of the engine: point records, results.csv, results.json."""
 
+    derived_files = ("results.csv", "results.json", "points/*.json")
+
     noun = "explore study"
     analysis_version = ANALYSIS_VERSION
     legacy_settings = LEGACY_SETTINGS

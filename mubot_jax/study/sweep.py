@@ -314,6 +314,8 @@ ANALYSIS_VERSION = 6  # 3: results.csv with one column per actuator, no always-z
 class SweepStudy(engine.Study):
     """The Table I sweep as a study of the engine: one point per case, case records, results.csv."""
 
+    derived_files = ("results.csv", "cases/*.json")
+
     noun = "sweep"
     analysis_version = ANALYSIS_VERSION
     legacy_settings = LEGACY_SETTINGS
