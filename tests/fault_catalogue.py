@@ -15,6 +15,11 @@ from pathlib import Path
 
 import numpy as np
 
+from mubot_jax.study.grid import format_range
+
+#: the accepted voltage caps, a factor 1000 either side of the package's fitted cap
+CAP_RANGE = format_range("cap")
+
 #: a sweep small enough to run in seconds (NoA 1, one case, 0.4-s swims; without the refinement,
 #: whose gradient compile would be most of the run)
 TINY_SWEEP = ["--noa", "1", "--stiffness", "H", "--hm", "4", "--repeats", "1", "--updates", "3", "--rollouts", "4",
@@ -108,8 +113,8 @@ CLI_CASES = [
     ("--from-npz a folder", ["animate", "--from-npz", "dir.npz", "--out", "a.gif"], 2, "is a folder"),
     ("report on a case record whose thrust is text", ["report", "textthrust"], 2, "summary.thrust_total_N"),
     ("calibrate grid -1,2 (a value starting with a minus)", ["calibrate", "--grid", "-1,2"], 2,
-     "--grid: needs at least two distinct voltage caps, each in 0.00249..2490 V"),
-    ("calibrate grid 1e308,2", ["calibrate", "--grid", "1e308,2"], 2, "each in 0.00249..2490 V"),
+     f"--grid: needs at least two distinct voltage caps, each in {CAP_RANGE}"),
+    ("calibrate grid 1e308,2", ["calibrate", "--grid", "1e308,2"], 2, f"each in {CAP_RANGE}"),
     ("reproduce --only ''", ["reproduce", "--only", ""], 2, "selects nothing; give a comma list of: default"),
     ("reproduce --only of unknown names", ["reproduce", "--only", "bogus"], 2, "unknown variant"),
     # output paths (the audit's item 6)
