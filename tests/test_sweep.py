@@ -89,6 +89,25 @@ def test_quick_sweep_files_and_fields(quick_dir):
     assert "NoA 6 HM-4 H: 13.3 cm/s, 0.6 BL/s" in md and "NoA 2 HM-2 H: 4.32 cm/s, 0.37 BL/s" in md
 
 
+def test_summary_gives_every_power_in_the_csvs_unit(quick_dir):
+    """One unit per quantity: summary.md's efficiency table gives every power in mW, as results.csv's
+    electrical_power_mW (it gave P̄_el and P̄_J in W beside P̄_act in mW and thrust power in µW)."""
+    from mubot_jax.campaign.report import write_report
+    from mubot_jax.presentation.style import format_number
+
+    write_report(quick_dir)
+    lines = (quick_dir / "summary.md").read_text().splitlines()
+    head = next(ln for ln in lines if ln.startswith("| NoA | K̂b | HM | P̄_el"))
+    cols = [c.strip() for c in head.strip("|").split("|")]
+    assert [c for c in cols if "P̄" in c or "power" in c] == ["P̄_el mW", "P̄_J mW", "P̄_act mW", "thrust power mW"]
+    rows = list(csv.DictReader((quick_dir / "results.csv").open()))
+    rec = json.loads((quick_dir / "cases" / "noa2_H_HM-4.json").read_text())
+    best = [r for r in rows if r["hm"] == "HM-4" and int(r["repeat"]) == rec["summary"]["best_repeat"]][0]
+    row = next(ln for ln in lines[lines.index(head):] if ln.startswith("| 2 | H | HM-4 |"))
+    cell = row.strip("|").split("|")[cols.index("P̄_el mW")].strip()
+    assert cell == format_number(float(best["electrical_power_mW"]))
+
+
 def test_a_finished_folder_is_verified_before_it_is_served(quick_dir, tmp_path, capsys):
     """finished.json keeps the digests of results.csv and the case records: a file truncated,
     edited or deleted after the sweep finished is re-derived from the checkpoints (saying so),

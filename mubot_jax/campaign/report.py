@@ -157,13 +157,15 @@ def efficiency_markdown(cases) -> list[str]:
               "mechanical power P̄_act (Eq. E3), energy per metre P̄_el/U, cost of transport P̄_el/(m g U), "
               "efficiency η = thrust power / P̄_el and its hydrodynamic factor η_prop = thrust power / P̄_act "
               "(Eq. E6–E7). Figure: `figures/fig_efficiency.png`.", "",
-              "| NoA | K̂b | HM | P̄_el W | P̄_J W | P̄_act mW | J/m | cost of transport | thrust power µW | η | η_prop |",
+              # every power in mW, as results.csv's electrical_power_mW (one unit per quantity)
+              "| NoA | K̂b | HM | P̄_el mW | P̄_J mW | P̄_act mW | J/m | cost of transport | thrust power mW | η | η_prop |",
               "| " + " | ".join(["---"] * 11) + " |"]
     for c, e in zip(cases, eff):
         lines.append(f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | "
-                     f"{format_number(e['electrical_power_W'])} | {format_number(e['joule_power_W'])} | {format_number(e['actuator_power_W'] * 1e3)} | "
+                     f"{format_number(e['electrical_power_W'] * 1e3)} | {format_number(e['joule_power_W'] * 1e3)} | "
+                     f"{format_number(e['actuator_power_W'] * 1e3)} | "
                      f"{format_number(e['energy_per_metre_J_m'])} | {format_number(e['cost_of_transport'])} | "
-                     f"{format_number(e['thrust_power_W'] * 1e6)} | {format_number(e['mechanical_efficiency'])} | "
+                     f"{format_number(e['thrust_power_W'] * 1e3)} | {format_number(e['mechanical_efficiency'])} | "
                      f"{format_number(e['propulsive_efficiency'])} |")
     return lines + [""]
 

@@ -95,9 +95,9 @@ def run(args) -> int:
     finally:
         if bar is not None:
             bar.close()
-    print(f"{'w (m/s)/W':>10} {'U cm/s':>8} {'P_el W':>8} {'J/m':>8} {'CoT':>8}  front")
+    print(f"{'w (m/s)/W':>10} {'U cm/s':>8} {'P_el mW':>8} {'J/m':>8} {'CoT':>8}  front")
     for i, w in enumerate(res.weights):
-        print(f"{w:10.4g} {100 * res.speed_m_s[i]:8.3f} {res.electrical_power_W[i]:8.4f} "
+        print(f"{w:10.4g} {100 * res.speed_m_s[i]:8.3f} {1e3 * res.electrical_power_W[i]:8.2f} "
               f"{res.energy_per_metre_J_m[i]:8.3f} {res.cost_of_transport[i]:8.3f}  {'*' if res.front[i] else ''}")
     doc = {"noa": model.noa, "stiffness": labels["stiffness"], "hm": labels["hm"], "seed": protocol.seed,
            "updates": protocol.updates, "rollouts": protocol.rollouts, "elite": protocol.elite,
