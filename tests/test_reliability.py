@@ -11,6 +11,8 @@ import csv
 import errno
 import math
 import os
+import io
+import json
 import shutil
 import signal
 import subprocess
@@ -113,6 +115,11 @@ def interrupted(tmp_path_factory):
 def _arrays(path):
     with np.load(path) as z:
         return {k: z[k].copy() for k in z.files}
+
+
+def _journals(folder):
+    """The bytes of the checkpoints' journals (``checkpoints/noa<N>.json``) of a results folder."""
+    return {p.name: p.read_bytes() for p in (folder / "checkpoints").glob("noa*.json") if p.stem[3:].isdigit()}
 
 
 def _rewrite(path, **changes):
@@ -266,6 +273,41 @@ def test_folder_lock_is_exclusive_within_a_process_too(tmp_path):
 
 
 @pytest.mark.skipif(not Path("/proc/self/fd").is_dir(), reason="needs /proc/self/fd to name the file being synced")
+def test_a_well_formed_checkpoint_edit_is_refused_and_a_crash_between_its_writes_is_not(interrupted, tmp_path):
+    """A checkpoint that passes every structural check but is not the one its journal names — one
+    entry of a search mean moved by +0.1, or a checkpoint two updates old put back — is refused in
+    one line naming both files (before, the edit moved the speed with exit 0).  The checkpoint one
+    update older than its journal (a crash between the journal's write and the checkpoint's) is
+    continued, to the uninterrupted sweep's bytes."""
+    from mubot_jax.study import engine
+
+    half, full = interrupted
+    out = tmp_path / "edit"
+    shutil.copytree(full, out)
+    ckpt = out / "checkpoints" / "noa1.npz"
+    a = _arrays(ckpt)
+    a["state_mean"] = a["state_mean"] + np.eye(*a["state_mean"].shape)[0] * 0.1  # well-formed
+    buf = io.BytesIO()
+    np.savez(buf, **a)
+    ckpt.write_bytes(buf.getvalue())
+    (out / "finished.json").unlink()  # re-analyse: the edited checkpoint would be read
+    with pytest.raises(DamagedFile, match="is not the one its journal") as info:
+        run_sweep(TINY, out, progress=False, log=None)
+    assert str(engine.journal_path(ckpt)) in str(info.value) and "\n" not in str(info.value)
+    # the crash state: the journal of update k+1 written, the checkpoint still update k's
+    crash = tmp_path / "crash"
+    shutil.copytree(half, crash)
+    ckpt = crash / "checkpoints" / "noa1.npz"
+    states, curves, done, keys = engine.load_checkpoint(ckpt, TINY.protocol, 1, 1)
+    journal = json.loads(engine.journal_path(ckpt).read_text())
+    fake_next = {"updates_done": done + 1, "sha256": "0" * 64,
+                 "previous": {"sha256": journal["sha256"], "updates_done": done}}
+    engine.journal_path(ckpt).write_text(json.dumps(fake_next))
+    assert run_sweep(TINY, crash, progress=False, log=None)["complete"]
+    assert (crash / "results.csv").read_bytes() == (full / "results.csv").read_bytes()
+    assert _journals(crash) == _journals(full)
+
+
 def test_a_full_disk_keeps_the_last_good_checkpoint_and_the_rerun_resumes_identically(
         interrupted, tmp_path, monkeypatch, capsys):
     """ENOSPC on the third checkpoint write (update 2): one line naming the file, exit 1, the
@@ -294,9 +336,10 @@ def test_a_full_disk_keeps_the_last_good_checkpoint_and_the_rerun_resumes_identi
     assert not [p for p in out.rglob("*.tmp")]
     assert run_sweep(TINY, out, progress=False, log=None)["complete"]
     assert (out / "results.csv").read_bytes() == (full / "results.csv").read_bytes()
-    for f in (full / "checkpoints").iterdir():
+    for f in (full / "checkpoints").glob("*.npz"):  # (the journals beside them: checked below)
         a, b = _arrays(f), _arrays(out / "checkpoints" / f.name)
         assert a.keys() == b.keys() and all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+    assert _journals(out) == _journals(full) and _journals(full)  # the checkpoints' journals too
 
 
 # ---- honest outcomes --------------------------------------------------------------------------
@@ -423,7 +466,8 @@ def test_sigkill_at_any_instant_resumes_bit_identically(tmp_path):
     assert p.wait(timeout=600) == 0, p.stderr.read()
     for f in ["results.csv", *(f"cases/{c.name}" for c in (ref / "cases").iterdir())]:
         assert (out / f).read_bytes() == (ref / f).read_bytes(), f
-    for f in (ref / "checkpoints").iterdir():
+    for f in (ref / "checkpoints").glob("*.npz"):  # (the journals beside them: checked below)
         a, b = _arrays(f), _arrays(out / "checkpoints" / f.name)
         assert all(np.array_equal(a[k], b[k], equal_nan=True) for k in a)
+    assert _journals(out) == _journals(ref) and _journals(ref)  # however the runs were killed
     assert not (out / LOCK_NAME).exists()  # the killed runs' lock files were taken over and removed

@@ -134,12 +134,43 @@ def checkpoint_path(out: Path, noa: int) -> Path:
     return Path(out) / "checkpoints" / f"noa{noa}.npz"
 
 
+def journal_path(path: Path) -> Path:
+    """A checkpoint's journal (``checkpoints/noa<N>.json``): the digest and update count of the
+    checkpoint it vouches for, and of the one that checkpoint replaced."""
+    return Path(path).with_suffix(".json")
+
+
+def _read_journal(path: Path):
+    try:
+        rec = json.loads(journal_path(path).read_text())
+    except (OSError, ValueError):
+        return None
+    return rec if isinstance(rec, dict) and isinstance(rec.get("sha256"), str) else None
+
+
 def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys) -> None:
+    """Write a group's checkpoint, its journal first.  The journal names this checkpoint's digest
+    and the digest of the one on disk it replaces, so that a crash between the two writes (journal
+    new, checkpoint old) leaves a folder that continues, while a checkpoint edited or swapped for
+    another afterwards matches neither and is refused (:func:`load_checkpoint`)."""
     buf = io.BytesIO()
     arrays = {f"state_{f.name}": np.asarray(getattr(states, f.name)) for f in dataclasses.fields(states)}
     arrays.update({f"curve_{k}": np.asarray(v) for k, v in curves.items()})
     np.savez(buf, updates_done=np.asarray(done), search_keys=np.asarray(keys), **arrays)
-    atomic_write_bytes(path, buf.getvalue())
+    data = buf.getvalue()
+    old = hashlib.sha256(path.read_bytes()).hexdigest() if path.is_file() else None
+    before = _read_journal(path)
+    previous = None
+    if old is not None:  # the update count of the checkpoint on disk, as the journal knows it
+        n = None
+        if before and before.get("sha256") == old:
+            n = before.get("updates_done")
+        elif before and isinstance(before.get("previous"), dict) and before["previous"].get("sha256") == old:
+            n = before["previous"].get("updates_done")  # a crash came between the last two writes
+        previous = {"sha256": old, "updates_done": n}
+    atomic_write_json(journal_path(path), {"updates_done": int(done), "sha256": hashlib.sha256(data).hexdigest(),
+                                           "previous": previous})
+    atomic_write_bytes(path, data)
 
 
 def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
@@ -154,8 +185,9 @@ def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
 
     if not path.is_file():
         raise damaged("is not a file")
+    data = path.read_bytes()
     try:
-        with np.load(path, allow_pickle=False) as z:
+        with np.load(io.BytesIO(data), allow_pickle=False) as z:
             arrays = {k: z[k] for k in z.files}
     except Exception as exc:  # noqa: BLE001 - zip/npy errors of every kind mean the same: damaged
         raise damaged(f"cannot be read ({type(exc).__name__}: {exc})") from None
@@ -205,6 +237,16 @@ def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
         raise damaged(f"counts invalid rollouts beyond its {done} updates")
     if not np.array_equal(arrays["state_n_invalid"], ni.sum(axis=0)):
         raise damaged("has invalid-rollout counts that disagree with its learning curves")
+    # a well-formed edit passes every check above: the journal names the bytes this package wrote
+    # (a folder from before journals has none, and its checkpoints are read as they are)
+    journal = _read_journal(path)
+    if journal is not None:
+        digest = hashlib.sha256(data).hexdigest()
+        prev = journal.get("previous") if isinstance(journal.get("previous"), dict) else {}
+        if digest not in (journal["sha256"], prev.get("sha256")):
+            raise DamagedFile(f"checkpoint {path} is not the one its journal {journal_path(path)} names (edited, or "
+                              f"replaced by another); delete it and the journal to recompute NoA {noa} from the "
+                              "start (the other groups are kept), or put back the checkpoint that was there")
     states = ephe.EPHEState(**{f: jnp.asarray(arrays[f"state_{f}"]) for f in fields})
     curves = {k: arrays[f"curve_{k}"].copy() for k in ("mean_reward", "max_reward", "n_invalid")}
     return states, curves, done, arrays["search_keys"].copy()
