@@ -459,7 +459,8 @@ def test_report_efficiency_section_and_figure(tmp_path):
     section = md_new.partition(report.EFFICIENCY_HEADING)[2]
     assert section and md_new.index(report.SCORECARD_HEADING) < md_new.index(report.EFFICIENCY_HEADING)
     c = new[3]
-    assert f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | 0.53 | 0.49 | 10.3 | 8 | 103 |" in section
+    # every power in mW (P̄_el 0.53 W, P̄_J 0.49 W, P̄_act 10.3 mW, thrust power 10 µW)
+    assert f"| {c['case']['noa']} | {c['case']['stiffness']} | {c['case']['hm']} | 530 | 490 | 10.3 | 8 | 103 | 0.01 |" in section
     for cases in (old, new):
         fig = sweep_figures.fig_efficiency(cases)
         assert len(fig.axes) == 2 and all(ax.get_legend() for ax in fig.axes)
