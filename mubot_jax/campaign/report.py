@@ -286,19 +286,18 @@ def summary_markdown(out, cases, card=None) -> str:
                 lines.append(f"| paper's {tag} case (NoA {p['noa']} {p['hm']} {p['stiffness']}) | "
                              f"{format_number(S[i]['speed_cm_s'])} cm/s, {format_number(S[i]['speed_BL_s'])} BL/s | "
                              f"{p['speed_cm_s']} cm/s, {p['speed_BL_s']} BL/s |")
-    wl = np.array([value_or_nan(s["wavelength_m"]) for s in S]) * 100
-    wps = np.array([value_or_nan(s["waves_per_segment"]) for s in S])
-    # over the tail-ward waves only: a head-ward one (λ < 0) is no body wavelength, and signed
-    # wavelengths average to nonsense (the scorecard's C1 counts them the same way)
-    tail = wl > 0
-    left_out = int(np.sum(np.isfinite(wl) & ~tail))
+    # the scorecard's C1 statistics: over the tail-ward waves only (a head-ward one, λ < 0, is no
+    # body wavelength, and signed wavelengths average to nonsense)
+    card = scorecard(cases) if card is None else card
+    c1 = card["claims"]["C1"]["measured"]
+    left_out = c1.get("n_head_ward", 0)
     note = f" ({left_out} head-ward wave{'s' * (left_out != 1)} left out)" if left_out else ""
-    wl, wps = wl[tail], wps[tail]
 
-    def mean_sd(x, unit=""):
-        return (f"{format_number(np.mean(x))} ± {format_number(np.std(x), 2)}{unit}" if x.size else "–")
-    lines.append(f"| wavelength, mean ± sd over cases{note} | {mean_sd(wl, ' cm')} | ≈ 12 cm |")
-    lines.append(f"| waves per segment | {mean_sd(wps)} | ≈ 0.25 |")
+    def mean_sd(mean, sd, unit=""):
+        return "–" if mean is None else f"{format_number(mean)} ± {format_number(sd, 2)}{unit}"
+    lines.append(f"| wavelength, mean ± sd over cases{note} | "
+                 f"{mean_sd(c1['wavelength_cm_mean'], c1['wavelength_cm_sd'], ' cm')} | ≈ 12 cm |")
+    lines.append(f"| waves per segment | {mean_sd(c1['waves_per_segment_mean'], c1['waves_per_segment_sd'])} | ≈ 0.25 |")
     lines += ["", "## Which mechanism balances friction (largest positive mean thrust besides friction)", "",
               "| HM | this sweep (cases where it is the largest) | paper |", "| --- | --- | --- |"]
     for hm in HM_ORDER:
@@ -323,7 +322,6 @@ def summary_markdown(out, cases, card=None) -> str:
                      + " | ".join(format_number(value_or_nan(th.get(m)) * 1e3) for m in MECHANISMS) + " |")
     lines += ["", "Figures: `figures/fig4_speed.png`, `fig5_wavelength.png`, `fig6_thrust_torque.png`, "
               "`fig7_drag_distribution.png`, `learning_curves.png`.", ""]
-    card = scorecard(cases) if card is None else card
     lines += [SCORECARD_HEADING, "",
               "The paper's conclusions C1–C8, measured on this sweep and graded by the rules of "
               "docs/scorecard.md (also in `scorecard.json` and `figures/scorecard.png`).", ""]

@@ -249,6 +249,7 @@ def _wavelength(cases, field):
     mean = statistics.fmean(lam_cm) if lam_cm else None
     sd = statistics.pstdev(lam_cm) if len(lam_cm) >= 2 else None
     mean_wps = statistics.fmean(wps) if wps else None
+    sd_wps = statistics.pstdev(wps) if len(wps) >= 2 else None
     level = None
     if mean is not None and mean_wps is not None:
         level = max(abs(mean / p_lam - 1), abs(mean_wps / p_wps - 1))
@@ -281,7 +282,8 @@ def _wavelength(cases, field):
     measured = {
         "definition": field, "n_cases": len(rows), "n_head_ward": n_all - len(rows), "wavelength_cm_mean": mean, "wavelength_cm_sd": sd,
         "wavelength_cm_min": min(lam_cm) if lam_cm else None, "wavelength_cm_max": max(lam_cm) if lam_cm else None,
-        "wavelength_cv": cv, "waves_per_segment_mean": mean_wps, "factor_effects": effects,
+        "wavelength_cv": cv, "waves_per_segment_mean": mean_wps, "waves_per_segment_sd": sd_wps,
+        "factor_effects": effects,
         "largest_factor": worst,
     }
     lo, hi = measured["wavelength_cm_min"], measured["wavelength_cm_max"]

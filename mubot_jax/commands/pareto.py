@@ -59,8 +59,8 @@ def run(args) -> int:
     import numpy as np
 
     from ..presentation.pareto_figure import pareto_figure
+    from ..study.engine import update_bar
     from ..study.pareto import pareto_front
-    from ..xla import watch_compiles
 
     model, labels = build_model(args)
     config, options = protocol.ephe_config(model.noa), protocol.options()
@@ -71,30 +71,17 @@ def run(args) -> int:
     hm = labels["hm"] or "custom"
     print(f"pareto: NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, {len(weights)} weights × "
           f"{protocol.updates} updates × {protocol.rollouts} rollouts, seed {protocol.seed}", flush=True)
-    bar = None
-    if not args.no_progress:
-        from tqdm.auto import tqdm
+    with update_bar(protocol.updates, desc="EPHE updates (all weights)", log=sys.stderr,
+                    enabled=not args.no_progress) as bar:
 
-        bar = tqdm(total=protocol.updates, desc="EPHE updates (all weights)", unit="upd", file=sys.stderr,
-                   dynamic_ncols=True, smoothing=0)
+        def progress(done, total, best_m_s):
+            if bar is not None:
+                bar.update(done - bar.n)
+                if np.isfinite(best_m_s).any():
+                    bar.set_postfix_str(f"fastest so far {100 * np.nanmax(best_m_s):.2f} cm/s")
 
-    def progress(done, total, best_m_s):
-        if bar is not None:
-            bar.update(done - bar.n)
-            if np.isfinite(best_m_s).any():
-                bar.set_postfix_str(f"fastest so far {100 * np.nanmax(best_m_s):.2f} cm/s")
-
-    def compile_time_out_of_eta(event, name, seconds):
-        if bar is not None and event == "done":
-            bar.start_t += seconds  # the rate (and ETA) of updates, not of compiles
-
-    try:
-        with watch_compiles(compile_time_out_of_eta):
-            res = pareto_front(model, weights, options, jax.random.PRNGKey(protocol.seed), updates=protocol.updates,
-                               config=config, cost=args.cost, callback=progress)
-    finally:
-        if bar is not None:
-            bar.close()
+        res = pareto_front(model, weights, options, jax.random.PRNGKey(protocol.seed), updates=protocol.updates,
+                           config=config, cost=args.cost, callback=progress)
     print(f"{'w (m/s)/W':>10} {'U cm/s':>8} {'P_el mW':>8} {'J/m':>8} {'CoT':>8}  front")
     for i, w in enumerate(res.weights):
         print(f"{w:10.4g} {100 * res.speed_m_s[i]:8.3f} {1e3 * res.electrical_power_W[i]:8.2f} "

@@ -56,9 +56,8 @@ def _label_points(fig, ax, points) -> None:
                 placed.append((box, ann))
                 break
             ann.remove()
-        else:  # no free place: append this weight to the label it runs into
-            i = next(i for i, (b, _) in enumerate(placed) if b.overlaps(box))
-            crowded.setdefault(i, []).append(text.removeprefix("w="))
+        else:  # no free place: append this weight to the label its last try ran into
+            crowded.setdefault(hit, []).append(text.removeprefix("w="))
     for i, extra in crowded.items():
         ann = placed[i][1]
         ann.set_text(ann.get_text() + ", " + ", ".join(extra))

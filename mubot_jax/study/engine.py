@@ -21,6 +21,7 @@ everything up to and including each repeat's final gait, exact reward and analys
 
 from __future__ import annotations
 
+import contextlib
 import dataclasses
 import hashlib
 import io
@@ -352,35 +353,43 @@ def updates_done(protocol, out, groups: dict) -> int:
     return done
 
 
-def optimise(protocol, out, groups: dict, *, progress=True, stop_after_updates=None, callback=None, log=None):
-    """Run (or continue) every group's EPHE updates, in the order of ``groups`` (``{noa: points}``),
-    with one progress bar whose ETA leaves compile time out.  Returns ``(rollouts, stopped, seconds)``."""
-    pbar = None
-    if progress:
-        from tqdm.auto import tqdm
+@contextlib.contextmanager
+def update_bar(total: int, *, initial: int = 0, desc: str = "EPHE updates", log=None, enabled: bool = True):
+    """A progress bar over EPHE updates (``tqdm``, on ``log``) whose rate and ETA leave compile time
+    out; yields None when not ``enabled``.  The sweep's, explore's and the Pareto front's bar."""
+    if not enabled:
+        yield None
+        return
+    from tqdm.auto import tqdm
 
-        # smoothing=0: the rate is the average over the whole run, from which compile time is taken
-        # out below, so the ETA does not jump when a compile stalls the bar
-        pbar = tqdm(total=protocol.updates * len(groups), initial=updates_done(protocol, out, groups),
-                    desc="EPHE updates", unit="upd", file=log, dynamic_ncols=True, smoothing=0)
-    budget = None if stop_after_updates is None else [int(stop_after_updates)]
-    t0 = time.perf_counter()
-    n_roll = 0
+    # smoothing=0: the rate is the average over the whole run, from which compile time is taken
+    # out below, so the ETA does not jump when a compile stalls the bar
+    bar = tqdm(total=total, initial=initial, desc=desc, unit="upd", file=log, dynamic_ncols=True, smoothing=0)
 
     def compile_time_out_of_eta(event, name, seconds):
-        if pbar is not None and event == "done":
-            pbar.start_t += seconds  # tqdm's rate is n / (now - start_t): compiles are left out
+        if event == "done":
+            bar.start_t += seconds  # tqdm's rate is n / (now - start_t): compiles are left out
 
     try:
         with watch_compiles(compile_time_out_of_eta):
-            for noa, points in groups.items():
-                n, stopped = run_group(protocol, out, noa, points, pbar, budget, callback)
-                n_roll += n
-                if stopped:
-                    return n_roll, True, time.perf_counter() - t0
+            yield bar
     finally:
-        if pbar is not None:
-            pbar.close()
+        bar.close()
+
+
+def optimise(protocol, out, groups: dict, *, progress=True, stop_after_updates=None, callback=None, log=None):
+    """Run (or continue) every group's EPHE updates, in the order of ``groups`` (``{noa: points}``),
+    with one progress bar whose ETA leaves compile time out.  Returns ``(rollouts, stopped, seconds)``."""
+    budget = None if stop_after_updates is None else [int(stop_after_updates)]
+    t0 = time.perf_counter()
+    n_roll = 0
+    initial = updates_done(protocol, out, groups) if progress else 0
+    with update_bar(protocol.updates * len(groups), initial=initial, log=log, enabled=progress) as pbar:
+        for noa, points in groups.items():
+            n, stopped = run_group(protocol, out, noa, points, pbar, budget, callback)
+            n_roll += n
+            if stopped:
+                return n_roll, True, time.perf_counter() - t0
     return n_roll, False, time.perf_counter() - t0
 
 

@@ -20,7 +20,6 @@ from __future__ import annotations
 
 import csv
 import dataclasses
-import json
 import math
 import re
 from pathlib import Path
@@ -28,6 +27,7 @@ from typing import Any
 
 import numpy as np
 
+from ..io import read_json
 from ..provenance import folder_software
 
 #: the kinds of folder :func:`load_study` reads, and the file that tells each apart
@@ -117,13 +117,6 @@ def _table(rows: list[dict]) -> dict:
     return {k: _column([r.get(k) for r in rows]) for k in names}
 
 
-def _read_json(path: Path, what: str):
-    try:
-        return json.loads(path.read_text())
-    except (OSError, UnicodeDecodeError, ValueError) as exc:
-        raise ValueError(f"{path}: not a readable {what} ({exc.__class__.__name__}: {exc})") from None
-
-
 def _csv_rows(path: Path) -> list[dict]:
     try:
         with path.open(newline="") as f:
@@ -133,7 +126,7 @@ def _csv_rows(path: Path) -> list[dict]:
 
 
 def _settings(folder: Path) -> dict:
-    rec = _read_json(folder / "settings.json", "study's settings (settings.json)")
+    rec = read_json(folder / "settings.json", "study's settings (settings.json)")
     if not (isinstance(rec, dict) and isinstance(rec.get("settings"), dict)):
         raise ValueError(f"{folder / 'settings.json'} does not hold a study's settings")
     return rec["settings"]
@@ -143,7 +136,7 @@ def _sweep_rows(folder: Path, settings: dict) -> list[dict]:
     """results.csv's rows in the shared vocabulary, with each case's model parameters."""
     cases = {}
     for p in sorted((folder / "cases").glob("*.json")):
-        rec = _read_json(p, "case record")
+        rec = read_json(p, "case record")
         c = rec.get("case") if isinstance(rec, dict) else None
         if isinstance(c, dict):
             cases[(str(c.get("noa")), c.get("stiffness"), c.get("hm"))] = c
@@ -236,13 +229,13 @@ def load_study(path, *, frame: bool | None = None) -> StudyResults:
     if not folder.is_dir():
         raise FileNotFoundError(f"results folder {folder} does not exist")
     if (folder / KINDS["reproduce"]).is_file():
-        doc = _read_json(folder / KINDS["reproduce"], "reproduction record")
+        doc = read_json(folder / KINDS["reproduce"], "reproduction record")
         if not isinstance(doc, dict):
             raise ValueError(f"{folder / KINDS['reproduce']} does not hold a reproduction record")
         rows, settings = _reproduce_rows(doc)
         kind, software = "reproduce", doc.get("software") if isinstance(doc.get("software"), dict) else None
     elif (folder / KINDS["pareto"]).is_file():
-        doc = _read_json(folder / KINDS["pareto"], "Pareto front (pareto.json)")
+        doc = read_json(folder / KINDS["pareto"], "Pareto front (pareto.json)")
         if not (isinstance(doc, dict) and isinstance(doc.get("weights"), list)):
             raise ValueError(f"{folder / KINDS['pareto']} does not hold a Pareto front")
         rows = _pareto_rows(doc)
