@@ -14,10 +14,13 @@ Python API (the CLI and notebooks use the same functions)::
     traj = simulate(model, gait, options=SimOptions())     # decimated states, centre of mass
 
 All of them compose with ``jax.jit``, ``jax.vmap`` and ``jax.grad``; the gradient of ``reward`` and
-``batch_rewards`` runs the batched adjoint.  Inside your own ``jax.jit`` on the CPU use
-:func:`jit` (``jax.jit`` with the package's XLA options, :func:`mubot_jax.xla.compiler_options`)::
+``batch_rewards`` runs the batched adjoint, and under your own ``jax.jit`` their kernels run as the
+package's compiled executables (the package's XLA options kept)::
 
-    grad = jit(jax.grad(lambda e: reward(model, Gait(e, gait.phase, gait.frequency), SimOptions())))
+    grad = jax.jit(jax.grad(lambda e: reward(model, Gait(e, gait.phase, gait.frequency), SimOptions())))
+
+Around code that differentiates ``simulate`` on the CPU use :func:`jit` (``jax.jit`` with the
+package's XLA options, :func:`mubot_jax.xla.compiler_options`).
 
 A results folder of ``sweep``, ``explore``, ``pareto`` or ``reproduce`` comes back as a tidy table
 with units in its column names, the settings and the software that made it::

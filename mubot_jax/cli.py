@@ -58,6 +58,9 @@ class _CompileNotices:
     NAMES = {"_reward": "the reward", "_simulate": "the trajectory", "batched_reward_kernel": "the batched rollouts",
              "batched_gradient_kernel": "the batched gradient", "batch_ask": "EPHE sampling",
              "batch_tell": "the EPHE update", "batch_init": "the EPHE start"}
+    #: what a cold compile of a kernel takes, where it is long enough to plan around (measured on
+    #: 2-core VMs, NoA 2-6, 6-s swims: docs/gradients.md, docs/codesign.md)
+    EXPECTED = {"batched_gradient_kernel": "typically 1–4 min on two CPU cores"}
 
     def __init__(self, stream):
         self.stream, self.hits, self._timer, self._announced, self._hits0 = stream, 0, None, False, 0
@@ -77,9 +80,11 @@ class _CompileNotices:
         else:
             print(line, file=self.stream, flush=True)
 
-    def _announce(self, what):
+    def _announce(self, name):
         self._announced = True
-        self._print(f"compiling {what}… (once per shape; the next run loads it from the compile cache)")
+        expected = f"{self.EXPECTED[name]}; " if name in self.EXPECTED else ""
+        self._print(f"compiling {self.NAMES.get(name, name)}… ({expected}once per shape; the next run loads it "
+                    "from the compile cache)")
 
     def __call__(self, event, name, seconds):
         what = self.NAMES.get(name, name)
@@ -87,12 +92,12 @@ class _CompileNotices:
             if self._timer is not None:  # a kernel traced inside another's compile: one notice
                 return
             self._hits0, self._announced = self.hits, False
-            self._timer = threading.Timer(self.DELAY_S, self._announce, args=(what,))
+            self._timer = threading.Timer(self.DELAY_S, self._announce, args=(name,))
             self._timer.daemon = True
             if self.DELAY_S > 0:
                 self._timer.start()
             else:
-                self._announce(what)
+                self._announce(name)
         elif event == "done" and self._timer is not None:
             self._timer.cancel()
             self._timer = None
@@ -121,6 +126,26 @@ class _Parser(argparse.ArgumentParser):
         self.exit(2, f"{self.prog}: error: {message}\n")
 
 
+def _process_count_type(text):
+    try:
+        n = int(text)
+    except ValueError:
+        n = 0
+    if not 1 <= n <= 4096:
+        raise argparse.ArgumentTypeError(f"must be an integer in 1..4096, got {text!r}")
+    return n
+
+
+def _process_id_type(text):
+    try:
+        n = int(text)
+    except ValueError:
+        n = -1
+    if n < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return n
+
+
 def _add_global_flags(parser, default) -> None:
     """The flags every command takes, before or after the command name (after it, argparse.SUPPRESS
     as the default keeps a value given before it)."""
@@ -130,6 +155,14 @@ def _add_global_flags(parser, default) -> None:
                         "folder, e.g. ~/.cache/mubot-jax/xla; 'off' disables it)")
     parser.add_argument("--quiet-compile", action="store_true", default=False if default is None else default,
                         help="no 'compiling…' notices")
+    g = parser.add_argument_group("one study over several processes (docs/scaling.md; under SLURM or Open MPI "
+                                  "the launcher's environment is read instead)")
+    g.add_argument("--coordinator", metavar="HOST:PORT", default=default,
+                   help="the address process 0 listens on (every process gives the same)")
+    g.add_argument("--num-processes", metavar="N", type=_process_count_type, default=default,
+                   help="how many processes run the study")
+    g.add_argument("--process-id", metavar="I", type=_process_id_type, default=default,
+                   help="this process's index, 0..N-1 (process 0 writes the results folder)")
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -191,11 +224,27 @@ def main(argv=None, on_parsed=None) -> int:
             print(f"mubot-jax {args.command}: error: --compile-cache {cache!r} cannot be used as the compile cache "
                   f"({exc.strerror or exc}); give a writable folder, or 'off'", file=sys.stderr)
             return 2
+    flags = (args.coordinator, args.num_processes, args.process_id)
+    if any(v is not None for v in flags) and not all(v is not None for v in flags):
+        print(f"mubot-jax {args.command}: error: --coordinator, --num-processes and --process-id go together",
+              file=sys.stderr)
+        return 2
+    if args.process_id is not None and args.process_id >= args.num_processes:
+        print(f"mubot-jax {args.command}: error: --process-id must be in 0..{args.num_processes - 1}, "
+              f"got {args.process_id}", file=sys.stderr)
+        return 2
     use_all_host_cores()  # before a command initialises a JAX backend
     quiet_xla_logs()
     import jax
 
-    from . import xla
+    from . import distributed, xla
+
+    try:  # joins the other processes (or, without flags and launcher, does nothing)
+        distributed.initialize(*flags)
+    except Exception as exc:  # noqa: BLE001 - the runtime's errors (timeouts, refused connections) vary
+        print(f"mubot-jax {args.command}: error: cannot join the other processes: "
+              f"{str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__}", file=sys.stderr)
+        return 2
 
     xla.enable_compilation_cache(args.compile_cache)
     notices = _CompileNotices(sys.stderr)
@@ -212,8 +261,20 @@ def main(argv=None, on_parsed=None) -> int:
     except Terminated:
         print(_stop_line(args.command, "terminated"), file=sys.stderr)
         return 143
-    except (UsageError, ValueError, FileNotFoundError) as exc:
+    except (UsageError, ValueError, FileNotFoundError, jax.errors.JaxRuntimeError) as exc:
+        if distributed.process_count() > 1 and _is_peer_failure(exc):
+            # a collective failed because another process of the study died: say so in one line
+            # and leave at once (JAX's shutdown barrier would wait for the dead process, then abort)
+            first = str(exc).strip().splitlines()[0]
+            print(f"mubot-jax {args.command}: error: process {distributed.process_index()} of "
+                  f"{distributed.process_count()}: another process of this study stopped ({first[:160]}); "
+                  "rerun the same launch to continue from the last checkpoint", file=sys.stderr, flush=True)
+            _leave_now(1)
+        if isinstance(exc, jax.errors.JaxRuntimeError):
+            raise
         print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
+        if distributed.process_count() > 1:
+            _leave_now(2)  # the others fail at their next collective; do not wait for them
         return 2
     except OSError as exc:
         # a write or read the system refused (full disk, permissions, I/O error): every results file
@@ -230,6 +291,20 @@ def main(argv=None, on_parsed=None) -> int:
             signal.signal(signal.SIGTERM, previous)
         if not args.quiet_compile:
             jax.monitoring.unregister_event_listener(notices.on_event)
+
+
+def _is_peer_failure(exc) -> bool:
+    """Whether ``exc`` is a collective that failed because another process went away."""
+    text = str(exc)
+    return isinstance(exc, Exception) and any(w in text for w in ("Gloo", "heartbeat", "UNAVAILABLE", "peer"))
+
+
+def _leave_now(code: int) -> None:
+    """Exit a multi-process run at once with ``code``: JAX's shutdown barrier at interpreter exit
+    would wait for processes that are gone and then abort with a stack trace."""
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(code)
 
 
 def console_main() -> None:

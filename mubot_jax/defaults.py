@@ -136,9 +136,18 @@ def check_design_names(names) -> tuple:
     return names
 
 
+def design_bound_range(name: str) -> tuple:
+    """The interval a co-design bound of ``name`` must lie in: :data:`PARAMETER_RANGE_FACTOR` below
+    and above its default bounds (as the grid's axes allow around the paper's values), so that a
+    bound orders of magnitude beyond any robot is refused before the gradient compiles."""
+    lo, hi = DEFAULT_DESIGN_BOUNDS[name]
+    return lo / PARAMETER_RANGE_FACTOR, hi * PARAMETER_RANGE_FACTOR
+
+
 def check_design_interval(name: str, lo, hi) -> tuple:
-    """``(lo, hi)`` as floats, or ``ValueError``: both finite, lo > 0 (the map is logarithmic) and
-    lo < hi (an empty or inverted interval leaves nothing to design)."""
+    """``(lo, hi)`` as floats, or ``ValueError``: both finite, lo > 0 (the map is logarithmic),
+    lo < hi (an empty or inverted interval leaves nothing to design) and both inside
+    :func:`design_bound_range`."""
     import math
 
     if isinstance(lo, bool) or isinstance(hi, bool):
@@ -150,6 +159,12 @@ def check_design_interval(name: str, lo, hi) -> tuple:
         raise ValueError(f"{name}: the lower bound must be > 0 (the design map is logarithmic), got {lo:g}")
     if not lo < hi:
         raise ValueError(f"{name}: the interval {lo:g}:{hi:g} is {'empty' if lo == hi else 'inverted'}; give lo < hi")
+    a, b = design_bound_range(name)
+    if not (a <= lo and hi <= b):
+        unit = "" if DESIGN_UNITS[name].startswith("—") else " " + DESIGN_UNITS[name].split(" (")[0]
+        raise ValueError(f"{name}: the bounds {lo:g}:{hi:g} leave the accepted {a:g}..{b:g}{unit} "
+                         f"(a factor {PARAMETER_RANGE_FACTOR:g} around the default {DEFAULT_DESIGN_BOUNDS[name][0]:g}:"
+                         f"{DEFAULT_DESIGN_BOUNDS[name][1]:g})")
     return lo, hi
 
 

@@ -24,8 +24,14 @@ when the default backend is the CPU; elsewhere the jitted function is plain ``ja
 
 JAX accepts ``compiler_options`` only on a top-level ``jax.jit``: once a package function is called
 inside a user's ``jax.jit`` (or is staged by ``jax.grad``), the options of the outermost jit are the
-ones that count.  So a :func:`jit` function called while being staged runs as a plain nested
-``jax.jit``, and a user who jits code that calls this package passes the options to their own jit::
+ones that count, and a user's plain ``jax.jit`` would compile the rollout with XLA's defaults —
+minutes of compile and several times slower runs.  So the kernels that JAX never differentiates
+(the forward and gradient kernels under the public functions' ``custom_vjp``; ``nested="callback"``)
+run, when staged, as the package's own executables: the user's program holds a host callback
+(``jax.pure_callback``) that calls the kernel compiled at top level with the options, once per
+shape, vmapped when the user vmaps.  The other :func:`jit` functions, which users may
+differentiate by ordinary autodiff (``simulate``), run as a plain nested ``jax.jit``; code that
+takes their gradient under a jit passes the options to its own jit::
 
     f = jax.jit(jax.grad(loss), compiler_options=mubot_jax.xla.compiler_options())
     f = mubot_jax.jit(jax.grad(loss))          # the same
@@ -35,6 +41,8 @@ from __future__ import annotations
 
 import contextlib
 import functools
+import inspect
+import math
 import os
 import re
 import sys
@@ -42,6 +50,7 @@ import time
 from pathlib import Path
 
 import jax
+import numpy as np
 
 CPU_COMPILER_OPTIONS = {
     "xla_cpu_use_fusion_emitters": False,
@@ -181,8 +190,17 @@ class _BackendJit:
     ``jax.jit``: the options of the caller's top-level jit apply (module docstring).
     """
 
-    def __init__(self, fun, kwargs):
+    def __init__(self, fun, kwargs, nested="inline"):
         self._kwargs, self._jitted, self._nested, self.traces = kwargs, {}, None, 0
+        self._mode, self._vmapped = nested, {}
+        if nested == "callback":
+            if "static_argnums" in kwargs:
+                raise ValueError("nested='callback' needs its static arguments named (static_argnames)")
+            self._signature = inspect.signature(fun)
+            names = kwargs.get("static_argnames", ())
+            self._static_names = frozenset((names,) if isinstance(names, str) else names)
+            if self._static_names - set(self._signature.parameters):
+                raise ValueError(f"static_argnames {sorted(self._static_names)} are not all parameters of {fun}")
 
         @functools.wraps(fun)
         def counted(*args, **kw):
@@ -220,19 +238,74 @@ class _BackendJit:
         except ValueError as exc:
             if "compiler_options" not in str(exc):
                 raise
+            if self._mode == "callback":
+                return self._staged_callback(args, kwargs)
             return self._get_nested()(*args, **kwargs)
         if self.traces != traces and _COMPILE_WATCHERS:
             _notify("done", self.__name__, time.perf_counter() - t0)
         return out
 
+    def _staged_callback(self, args, kwargs):
+        """This call, staged into the caller's program as a host callback to the top-level
+        executable (``nested="callback"``): the caller's compile sees one opaque op, and the kernel
+        compiles once per shape with the package's options, as if called at top level (called
+        as it was called here, so that a top-level call of the same form shares the compilation)."""
+        names = list(self._signature.parameters)
+        static_args = {i: a for i, a in enumerate(args) if i < len(names) and names[i] in self._static_names}
+        static_kwargs = {k: v for k, v in kwargs.items() if k in self._static_names}
+        dynamic = (tuple(None if i in static_args else a for i, a in enumerate(args)),
+                   {k: v for k, v in kwargs.items() if k not in self._static_names})
+        leaves, tree = jax.tree_util.tree_flatten(dynamic)
+
+        def rebuild(values):
+            a, k = jax.tree_util.tree_unflatten(tree, list(values))
+            return tuple(static_args.get(i, x) for i, x in enumerate(a)), {**k, **static_kwargs}
+
+        fun = self.__wrapped__
+
+        def call(values):
+            a, k = rebuild(values)
+            return fun(*a, **k)
+
+        out_shape = jax.eval_shape(call, leaves)
+        ndims = [np.ndim(x) for x in leaves]
+        key = (tree, tuple(sorted(static_args.items())), tuple(sorted(static_kwargs.items())))
+
+        def host(*values):
+            # a user's vmap (vmap_method="broadcast_all") adds the same leading axes to every
+            # argument: run them as one batch of the vmapped kernel, then restore the axes
+            lead = np.shape(values[0])[:np.ndim(values[0]) - ndims[0]] if values else ()
+            # JAX runs a callback with its device as the default device, which is part of the
+            # trace context: reset it, so that the call reuses the top-level compilation
+            with jax.default_device(None):
+                if not lead:
+                    a, k = rebuild(values)
+                    out = self.__call__(*a, **k)
+                else:
+                    flat = [np.reshape(v, (math.prod(lead),) + np.shape(v)[len(lead):]) for v in values]
+                    if key not in self._vmapped:  # the kernel vmapped over every argument, with the options
+                        self._vmapped[key] = jit(jax.vmap(call))
+                    out = self._vmapped[key](flat)
+                    out = jax.tree_util.tree_map(lambda y: np.reshape(y, lead + np.shape(y)[1:]), out)
+            return jax.tree_util.tree_map(np.asarray, out)
+
+        return jax.pure_callback(host, out_shape, *leaves, vmap_method="broadcast_all")
+
     def lower(self, *args, **kwargs):
         return self._get().lower(*args, **kwargs)
 
 
-def jit(fun=None, **kwargs):
+def jit(fun=None, *, nested: str = "inline", **kwargs):
     """``jax.jit`` with the options above (usable as a decorator, with or without arguments);
-    ``mubot_jax.jit`` for users.  Nested inside another jit it is a plain ``jax.jit`` (module
-    docstring).  The result has ``traces``, ``lower`` and ``__wrapped__``."""
+    ``mubot_jax.jit`` for users.  The result has ``traces``, ``lower`` and ``__wrapped__``.
+
+    ``nested``: what a call does while being staged into another program (module docstring):
+    ``"inline"`` (default) a plain nested ``jax.jit``, which JAX can differentiate; ``"callback"``
+    the top-level executable, compiled with the options, through a host callback — for kernels
+    JAX never differentiates (a ``custom_vjp``'s primal and forward pass; autodiff of a callback
+    is an error), whose static arguments are declared by ``static_argnames``."""
     if fun is None:
-        return functools.partial(jit, **kwargs)
-    return _BackendJit(fun, kwargs)
+        return functools.partial(jit, nested=nested, **kwargs)
+    if nested not in ("inline", "callback"):
+        raise ValueError(f"nested must be 'inline' or 'callback', got {nested!r}")
+    return _BackendJit(fun, kwargs, nested)

@@ -43,8 +43,8 @@ def pytest_sessionfinish(session):
 #: files by their number of tests, which put the long notebook files last).
 LONGEST_FIRST = ("test_transforms.py", "test_gradients.py", "test_efficiency.py", "test_notebooks.py", "test_physics.py",
                  "test_reliability.py", "test_notebooks_gradient.py", "test_sharding.py", "test_cli.py",
-                 "test_explore.py", "test_codesign.py", "test_optimisers.py", "test_sweep.py", "test_compiled_step.py",
-                 "test_calibration.py", "test_certified.py", "test_compile_once.py", "test_refine.py")
+                 "test_explore.py", "test_distributed.py", "test_codesign.py", "test_optimisers.py", "test_sweep.py", "test_compiled_step.py",
+                 "test_calibration.py", "test_certified.py", "test_compile_once.py", "test_refine.py", "test_merge.py")
 
 
 def pytest_collection_modifyitems(config, items):

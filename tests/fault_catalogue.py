@@ -10,6 +10,7 @@ the fragment (the argument it names).
 from __future__ import annotations
 
 import json
+import shutil
 import sys
 from pathlib import Path
 
@@ -117,6 +118,21 @@ CLI_CASES = [
     ("calibrate grid 1e308,2", ["calibrate", "--grid", "1e308,2"], 2, f"each in {CAP_RANGE}"),
     ("reproduce --only ''", ["reproduce", "--only", ""], 2, "selects nothing; give a comma list of: default"),
     ("reproduce --only of unknown names", ["reproduce", "--only", "bogus"], 2, "unknown variant"),
+    ("explore grid K̂b 1e30", ["explore", "--grid", "stiffness=1e30", "--out", "e1"], 2,
+     f"must be in {format_range('stiffness')}"),
+    ("explore grid C_d 1e308", ["explore", "--grid", "cd=1e308", "--out", "e2"], 2, f"must be in {format_range('cd')}"),
+    ("explore grid cap 1e6 V", ["explore", "--grid", "cap=1e6", "--out", "e3"], 2, f"must be in {CAP_RANGE}"),
+    ("co-design bounds AR 1e-9:1e9", ["optimize", "--codesign", "aspect_ratio", "--design-bounds",
+                                      "aspect_ratio=1e-9:1e9", "--steps", "1"], 2, "leave the accepted 0.001..4000"),
+    ("co-design bounds K̃b up to 10 N·m/rad", ["optimize", "--codesign", "joint_stiffness", "--design-bounds",
+                                            "joint_stiffness=1e-4:10", "--steps", "1"], 2, "leave the accepted"),
+    ("--num-processes 0", ["--coordinator", "localhost:1", "--num-processes", "0", "--process-id", "0", "sweep",
+                           "--quick"], 2, "--num-processes: must be an integer in 1..4096"),
+    ("--process-id without --coordinator", ["--process-id", "1", "sweep", "--quick"], 2, "go together"),
+    ("--process-id beyond --num-processes", ["--coordinator", "localhost:1", "--num-processes", "2", "--process-id",
+                                            "5", "sweep", "--quick"], 2, "--process-id must be in 0..1"),
+    ("merge of one folder", ["merge", "m", "rep"], 2, "at least two folders"),
+    ("merge of folders that are no studies", ["merge", "m", "rep", "anexplore"], 2, "no settings.json"),
     # output paths (the audit's item 6)
     ("sweep --out an existing file", ["sweep", "--quick", "--out", "afile"], 2, "is a file"),
     ("sweep --out a path under a file", ["sweep", "--quick", "--out", "afile/sub"], 2, "is a file"),
@@ -141,7 +157,7 @@ def api_cases():
     import jax.numpy as jnp
 
     import mubot_jax as mj
-    from mubot_jax.optimise import ephe, gradient_ascent as ga, policy_search as ps
+    from mubot_jax.optimise import codesign, ephe, gradient_ascent as ga, policy_search as ps
     from mubot_jax.physics import gradients as gr
     from mubot_jax.study.sweep import SweepSettings
 
@@ -254,5 +270,208 @@ def api_cases():
         ("EPHEConfig(noa=True)", lambda: ephe.EPHEConfig(noa=True), "noa"),
         ("EPHEConfig(sigma_floor=1e308)", lambda: ephe.EPHEConfig(noa=2, sigma_floor=1e308), "sigma_floor"),
         ("ephe.tell(complex rewards)", lambda: ephe.tell(st, z, jnp.ones(4) * (1 + 1j), cfg), "rewards"),
+        ("design_space(AR bounds 1e-9:1e9)",
+         lambda: codesign.design_space(("aspect_ratio",), {"aspect_ratio": (1e-9, 1e9)}), "aspect_ratio"),
         ("ephe.tell(a NaN sample)", lambda: ephe.tell(st, z.at[0, 0].set(nan), jnp.ones(4), cfg), "z must be finite"),
     ]
+
+
+# ---- well-formed edits of a results folder's files ----------------------------------------------
+# Each edit leaves every file readable and plausible; none may change a result silently.  The run
+# after it must either refuse in one line naming the file ("refused", with a fragment of that line),
+# or give exactly the uninterrupted run's results, re-derived from verified checkpoints or continued
+# from a consistent earlier state ("identical", with a fragment of the notice that says so, or None
+# where the run continues as after a crash).
+
+
+def tiny_settings(**changes):
+    """The settings of :data:`TINY_SWEEP` (the same study from the Python API), with ``changes``."""
+    from mubot_jax.study.sweep import SweepSettings
+
+    base = dict(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=3, rollouts=4, elite=2,
+                duration=0.4, window=0.2, refine=False)
+    return SweepSettings(**{**base, **changes})
+
+
+#: the other study whose files the "copied from another folder" edits bring in (only C_d differs)
+OTHER_CD = 0.5
+
+
+def make_edit_folders(base: Path) -> dict:
+    """The folders the edits start from: ``part`` (the tiny sweep stopped after 1 of 3 updates),
+    ``full`` (the same sweep finished) and ``other`` (finished with C_d = :data:`OTHER_CD`)."""
+    from mubot_jax.study.sweep import run_sweep
+
+    base = Path(base)
+    folders = {"part": base / "part", "full": base / "full", "other": base / "other"}
+    run_sweep(tiny_settings(), folders["part"], progress=False, stop_after_updates=1, log=None)
+    run_sweep(tiny_settings(), folders["full"], progress=False, log=None)
+    run_sweep(tiny_settings(cd=OTHER_CD), folders["other"], progress=False, log=None)
+    return folders
+
+
+def _npz_edit(path: Path, key: str, change) -> None:
+    with np.load(path) as z:
+        arrays = {k: z[k].copy() for k in z.files}
+    arrays[key] = change(arrays[key])
+    path.unlink()
+    np.savez(path, **arrays)
+
+
+def _plus_tenth(a):
+    a = a.copy()
+    a.flat[0] += 0.1
+    return a
+
+
+def _raise_last_curve_entry(a):
+    a = a.copy()
+    a[-1] = a[-1] + 0.01
+    return a
+
+
+def _edit_json(path: Path, change) -> None:
+    rec = json.loads(path.read_text())
+    change(rec)
+    path.write_text(json.dumps(rec, indent=2))
+
+
+def _set_speed(rec):
+    rec["summary"]["speed_cm_s"] = 99.0
+
+
+def _edit_csv_speed(path: Path) -> None:
+    import csv
+    import io
+
+    rows = list(csv.DictReader(io.StringIO(path.read_text())))
+    col = next(c for c in rows[0] if c.startswith("final_speed_cm_s") or c == "speed_cm_s")
+    rows[0][col] = "99.0"
+    buf = io.StringIO()
+    w = csv.DictWriter(buf, fieldnames=list(rows[0]), lineterminator="\n")
+    w.writeheader()
+    w.writerows(rows)
+    path.write_text(buf.getvalue())
+
+
+def _settings_cd(out: Path, cd: float) -> None:
+    """settings.json with C_d changed and its hash recomputed, as a careful hand would."""
+    from mubot_jax.study import engine
+
+    rec = json.loads((out / "settings.json").read_text())
+    rec["settings"]["cd"] = cd
+    rec["hash"] = engine.settings_hash(rec["settings"])
+    (out / "settings.json").write_text(json.dumps(rec, indent=2))
+
+
+def _journal_ahead(out: Path) -> None:
+    """The state a crash between a journal's write and its checkpoint's leaves: the journal names
+    the next update's checkpoint and, as its predecessor, the one on disk."""
+    import hashlib
+
+    ck = out / "checkpoints" / "noa1.npz"
+    journal = json.loads(ck.with_suffix(".json").read_text())
+    with np.load(ck) as z:
+        done = int(z["updates_done"])
+    journal.update(updates_done=done + 1, sha256="0" * 64,
+                   previous={"sha256": hashlib.sha256(ck.read_bytes()).hexdigest(), "updates_done": done})
+    ck.with_suffix(".json").write_text(json.dumps(journal))
+
+
+def _copy_from(src_key: str, *names):
+    def edit(out, folders):
+        for n in names:
+            shutil.copy2(folders[src_key] / n, out / n)
+    return edit
+
+
+CK, JOURNAL, RECORD = "checkpoints/noa1.npz", "checkpoints/noa1.json", "cases/noa1_H_HM-4.json"
+
+#: (what, start folder, edit(out, folders), run with C_d changed?, expected, fragment)
+STATE_EDITS = [
+    ("checkpoint: one search-mean entry +0.1 (folder finished)", "full",
+     lambda out, f: _npz_edit(out / CK, "state_mean", _plus_tenth), False, "refused", "is not the one its journal"),
+    ("checkpoint: one search-mean entry +0.1, finished.json deleted", "full",
+     lambda out, f: (_npz_edit(out / CK, "state_mean", _plus_tenth), (out / "finished.json").unlink()), False,
+     "refused", "is not the one its journal"),
+    ("checkpoint of an interrupted run: one search-mean entry +0.1", "part",
+     lambda out, f: _npz_edit(out / CK, "state_mean", _plus_tenth), False, "refused", "is not the one its journal"),
+    ("checkpoint: the last learning-curve entry raised", "full",
+     lambda out, f: (_npz_edit(out / CK, "curve_max_reward", _raise_last_curve_entry),
+                     (out / "finished.json").unlink()), False, "refused", "is not the one its journal"),
+    ("checkpoint rolled back two updates (its journal kept)", "full", _copy_from("part", CK), False,
+     "refused", "is not the one its journal"),
+    ("checkpoint and journal both rolled back two updates", "full", _copy_from("part", CK, JOURNAL), False,
+     "identical", None),
+    ("journal one update ahead of its checkpoint (a crash between their writes)", "part",
+     lambda out, f: _journal_ahead(out), False, "identical", None),
+    ("journal deleted", "full", lambda out, f: (out / JOURNAL).unlink(), False, "refused", "has no journal"),
+    ("journal deleted and the checkpoint edited", "full",
+     lambda out, f: ((out / JOURNAL).unlink(), _npz_edit(out / CK, "state_mean", _plus_tenth)), False,
+     "refused", "has no journal"),
+    ("journal deleted and the checkpoint edited, finished.json deleted", "full",
+     lambda out, f: ((out / JOURNAL).unlink(), _npz_edit(out / CK, "state_mean", _plus_tenth),
+                     (out / "finished.json").unlink()), False, "refused", "has no journal"),
+    ("checkpoint and journal copied from a study of another C_d", "full", _copy_from("other", CK, JOURNAL), False,
+     "refused", "was computed under other settings"),
+    ("checkpoint and journal copied from a study of another C_d, finished.json deleted", "full",
+     lambda out, f: (_copy_from("other", CK, JOURNAL)(out, f), (out / "finished.json").unlink()), False,
+     "refused", "was computed under other settings"),
+    ("settings.json: C_d changed with its hash; rerun with that C_d", "full",
+     lambda out, f: _settings_cd(out, OTHER_CD), True, "refused", "was computed under other settings"),
+    ("settings.json: C_d changed with its hash; rerun as before", "full",
+     lambda out, f: _settings_cd(out, OTHER_CD), False, "refused", "was made with different settings"),
+    ("case record: the speed set to 99 cm/s", "full", lambda out, f: _edit_json(out / RECORD, _set_speed), False,
+     "identical", "changed after the sweep finished"),
+    ("case record: the speed set to 99 cm/s, finished.json deleted", "full",
+     lambda out, f: (_edit_json(out / RECORD, _set_speed), (out / "finished.json").unlink()), False,
+     "identical", "no updates left to run"),
+    ("case record deleted", "full", lambda out, f: (out / RECORD).unlink(), False,
+     "identical", "changed after the sweep finished"),
+    ("case record copied from a study of another C_d", "full", _copy_from("other", RECORD), False,
+     "identical", "changed after the sweep finished"),
+    ("a case record the sweep did not write added", "full",
+     lambda out, f: shutil.copy2(out / RECORD, out / "cases" / "noa1_H_HM-3.json"), False,
+     "refused", "is not a file this sweep wrote"),
+    ("results.csv truncated", "full",
+     lambda out, f: (out / "results.csv").write_bytes((out / "results.csv").read_bytes()[:40]), False,
+     "identical", "changed after the sweep finished"),
+    ("results.csv: one speed edited", "full", lambda out, f: _edit_csv_speed(out / "results.csv"), False,
+     "identical", "changed after the sweep finished"),
+    ("results.csv deleted", "full", lambda out, f: (out / "results.csv").unlink(), False,
+     "identical", "no updates left to run"),
+    ("finished.json: a file's digest edited", "full",
+     lambda out, f: _edit_json(out / "finished.json", lambda r: r["files"].__setitem__("results.csv", "0" * 64)),
+     False, "identical", "changed after the sweep finished"),
+    ("finished.json deleted", "full", lambda out, f: (out / "finished.json").unlink(), False,
+     "identical", "no updates left to run"),
+]
+
+
+def run_state_edit(case, folders: dict, scratch: Path) -> tuple:
+    """Apply one :data:`STATE_EDITS` case to a copy of its start folder and rerun the sweep there:
+    ``(outcome, line, ok)`` — outcome "refused", "identical" or "CHANGED" (results that differ from
+    the uninterrupted run's: the edit was used), the refusal's or notice's line, and whether the
+    outcome is the expected one."""
+    import io
+
+    from mubot_jax.study.sweep import run_sweep
+
+    what, start, edit, other_cd, expected, fragment = case
+    out = Path(scratch) / "edited"
+    shutil.copytree(folders[start], out)
+    edit(out, folders)
+    log = io.StringIO()
+    settings = tiny_settings(cd=OTHER_CD) if other_cd else tiny_settings()
+    try:
+        run_sweep(settings, out, progress=False, log=log)
+    except ValueError as exc:  # DamagedFile, SettingsMismatch: the refusals the CLI prints as one line
+        line = str(exc)
+        ok = expected == "refused" and "\n" not in line and (fragment or "") in line
+        return "refused", line, ok
+    full = folders["full"]
+    same = all((out / rel).read_bytes() == (full / rel).read_bytes() for rel in ("results.csv", RECORD))
+    notice = [ln for ln in log.getvalue().splitlines() if fragment and fragment in ln]
+    line = notice[0] if notice else (log.getvalue().strip().splitlines() or [""])[-1]
+    ok = same and expected == "identical" and (fragment is None or bool(notice))
+    return ("identical" if same else "CHANGED"), line, ok

@@ -369,6 +369,26 @@ def test_a_slow_compile_is_announced_with_its_time():
     assert all(is_compile_notice(ln) for ln in lines)
 
 
+def test_a_gradient_compile_is_announced_with_what_it_usually_takes():
+    """The gradient kernel's compile is minutes on two cores: its notice says so before it starts,
+    so that a user knows what the silence is (the rollouts' seconds-long compiles need no estimate)."""
+    import io
+
+    from mubot_jax.cli import _CompileNotices, is_compile_notice
+
+    stream = io.StringIO()
+    notices = _CompileNotices(stream)
+    notices.DELAY_S = 0.0
+    notices("start", "batched_gradient_kernel", 0.0)
+    notices("done", "batched_gradient_kernel", 95.0)
+    notices("start", "batched_reward_kernel", 0.0)
+    notices("done", "batched_reward_kernel", 12.0)
+    lines = stream.getvalue().splitlines()
+    assert lines[0].startswith("compiling the batched gradient… (typically 1–4 min on two CPU cores;"), lines
+    assert lines[2] == "compiling the batched rollouts… (once per shape; the next run loads it from the compile cache)"
+    assert all(is_compile_notice(ln) for ln in lines) and len(lines) == 4
+
+
 def test_compile_notices_go_above_a_progress_bar_not_into_it(monkeypatch):
     """A notice printed while a bar is drawn on the same stream gets a line of its own: the bar is
     cleared, the notice written and the bar redrawn below it (before, it was glued to the bar)."""

@@ -1,10 +1,12 @@
-"""The notebooks in notebooks/ run top to bottom.
+"""The notebooks in notebooks/ run top to bottom, and their committed outputs are current.
 
-Each notebook is executed with nbclient in a fresh ``python3`` kernel of this interpreter, at
-``MUBOT_NOTEBOOK_SIZE=small`` (short swims, tiny grids and batches), in a temporary working
-directory; any cell error fails the test. The kernel is a separate process: it runs in JAX's
-default float32, not in the float64 that ``conftest.py`` sets for this process, and with
-matplotlib's inline backend as for a user.
+Each notebook is committed with the outputs of the small size (``MUBOT_NOTEBOOK_SIZE=small``: short
+swims, tiny grids and batches), written by ``python tests/notebook_runner.py --write``.  The test
+re-executes it the same way (``tests/notebook_runner.py``: nbclient, a fresh ``python3`` kernel of
+this interpreter, JAX's default float32 rather than the float64 ``conftest.py`` sets for this
+process, matplotlib's inline backend as for a user), fails on any cell error, and fails when the
+committed outputs are stale: the code changed since they were made (the digest in the notebook's
+metadata), or a cell now shows other kinds of output (a figure, a table) than the committed one.
 
 The notebooks take a minute or so each, mostly compiling, so they are split over two files, which
 the test run's two workers can run at the same time (``--dist loadfile``): this one runs the two
@@ -15,53 +17,52 @@ compile.  The small size swims NoA 1 where a notebook's NoA is free (its gradien
 
 from __future__ import annotations
 
-import os
-import sys
-from pathlib import Path
-
 import pytest
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
-from jupyter_client.manager import AsyncKernelManager  # noqa: E402  (installed with nbclient)
 
-NOTEBOOKS = Path(__file__).resolve().parent.parent / "notebooks"
+from notebook_runner import META_KEY, NOTEBOOKS, SIZE, check_kernel, code_digest, execute, output_kinds  # noqa: E402
+
 FORWARD = ("quickstart.ipynb", "ca_cp_sensitivity.ipynb")
 GRADIENT = ("differentiable_gaits.ipynb", "codesign.ipynb")  # run by test_notebooks_gradient.py
-CELL_TIMEOUT_S = 600
-
-
-def _check_kernel() -> None:
-    """The ``python3`` kernel must start this very interpreter."""
-    cmd = AsyncKernelManager(kernel_name="python3").format_kernel_cmd()
-    if not (cmd and os.path.realpath(cmd[0]) == os.path.realpath(sys.executable)):
-        pytest.fail(f"the python3 kernel would start {cmd[:1]}, not this interpreter {sys.executable}; "
-                    "a user-level kernelspec shadows the one ipykernel installs here")
+REFRESH = "rerun `python tests/notebook_runner.py --write {name}` and commit the result"
 
 
 def test_every_notebook_is_tested():
     assert sorted(p.name for p in NOTEBOOKS.glob("*.ipynb")) == sorted(FORWARD + GRADIENT)
 
 
+def test_every_notebook_is_committed_with_the_outputs_of_its_code():
+    """Cheap half of the check, without a kernel: every code cell ran, in order, from this code."""
+    for p in sorted(NOTEBOOKS.glob("*.ipynb")):
+        nb = nbformat.read(p, as_version=4)
+        counts = [c.execution_count for c in nb.cells if c.cell_type == "code"]
+        assert counts == list(range(1, len(counts) + 1)), f"{p.name}: not run top to bottom; " + REFRESH.format(name=p.name)
+        made = nb.metadata.get(META_KEY, {})
+        assert made.get("size") == SIZE and made.get("code_sha256") == code_digest(nb), \
+            f"{p.name}: its outputs are not those of its code; " + REFRESH.format(name=p.name)
+        assert any(o.output_type == "display_data" for c in nb.cells if c.cell_type == "code" for o in c.outputs), \
+            f"{p.name}: no figure among its outputs"
+        assert p.stat().st_size < 1_500_000, f"{p.name}: {p.stat().st_size} bytes; keep the small size small"
+
+
 def run_small(name, tmp_path, monkeypatch):
-    """Run notebook ``name`` at the small size in ``tmp_path``; fail on any cell error."""
-    nb = nbformat.read(NOTEBOOKS / name, as_version=4)
-    for cell in nb.cells:  # committed without outputs (no bulky outputs in git)
-        if cell.cell_type == "code":
-            assert not cell.outputs and cell.execution_count is None, f"{name}: commit it with outputs cleared"
-    monkeypatch.setenv("MUBOT_NOTEBOOK_SIZE", "small")
-    monkeypatch.delenv("MPLBACKEND", raising=False)  # conftest sets Agg for this process only
-    monkeypatch.delenv("JAX_ENABLE_X64", raising=False)
+    """Run notebook ``name`` at the small size in ``tmp_path``; fail on any cell error, or when
+    the committed outputs are not what its code now produces."""
+    why = check_kernel()
+    if why:
+        pytest.fail(why)
     monkeypatch.chdir(tmp_path)
-    _check_kernel()
-    # the client owns its kernel manager, so it shuts the kernel down when the notebook ends (a
-    # manager passed in is left running: four idle kernels of ~1.2 GB each by the last notebook)
-    client = nbclient.NotebookClient(nb, timeout=CELL_TIMEOUT_S, kernel_name="python3",
-                                     resources={"metadata": {"path": str(tmp_path)}})
-    client.execute()  # raises CellExecutionError on the first failing cell
-    errors = [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
-    assert not errors
+    committed = nbformat.read(NOTEBOOKS / name, as_version=4)
+    nb = execute(name, tmp_path)  # raises CellExecutionError on the first failing cell
+    assert not [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]
+    now, then = output_kinds(nb), output_kinds(committed)
+    stale = [i for i, (a, b) in enumerate(zip(now, then)) if a != b]
+    assert not stale and len(now) == len(then), \
+        f"{name}: code cell(s) {stale} now show {[now[i] for i in stale]}, the committed {[then[i] for i in stale]}; " \
+        + REFRESH.format(name=name)
 
 
 @pytest.mark.slow

@@ -23,14 +23,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from fault_catalogue import CLI_CASES, TINY_SWEEP, api_cases, prepare_inputs
+from fault_catalogue import (CLI_CASES, STATE_EDITS, TINY_SWEEP, api_cases, make_edit_folders, prepare_inputs,
+                             run_state_edit, tiny_settings)
 from mubot_jax.cli import is_compile_notice
 from mubot_jax.cli import main as _main
 from mubot_jax.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
 from mubot_jax.study.sweep import SweepSettings, run_sweep
 
-TINY = SweepSettings(noa=(1,), stiffness=("H",), hm=("HM-4",), repeats=1, updates=3, rollouts=4, elite=2,
-                     duration=0.4, window=0.2, refine=False)
+TINY = tiny_settings()
 
 
 def main(argv) -> int:
@@ -267,6 +267,21 @@ def test_folder_lock_is_exclusive_within_a_process_too(tmp_path):
     with folder_lock(tmp_path):  # released: free again
         pass
     assert not (tmp_path / LOCK_NAME).exists()
+
+
+@pytest.fixture(scope="module")
+def edit_folders(tmp_path_factory):
+    return make_edit_folders(tmp_path_factory.mktemp("edits"))
+
+
+@pytest.mark.parametrize("case", STATE_EDITS, ids=[c[0] for c in STATE_EDITS])
+def test_a_well_formed_edit_of_a_folders_files_is_refused_or_rederived_never_used(case, edit_folders, tmp_path):
+    """Every file of a results folder vouches for the others (checkpoint ↔ journal ↔ settings.json;
+    finished.json ↔ results.csv and the records): an edit that leaves each file plausible is refused
+    in one line naming the file, or the run gives exactly the uninterrupted run's results (re-derived
+    from the verified checkpoints, saying so, or continued from a consistent earlier state)."""
+    outcome, line, ok = run_state_edit(case, edit_folders, tmp_path)
+    assert ok, (outcome, line)
 
 
 # ---- full disk --------------------------------------------------------------------------------

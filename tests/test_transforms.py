@@ -87,6 +87,35 @@ def test_grad_of_reward_runs_in_jit_and_grad_inside_jit(reference):
         _close(g2, 2.0 * grad_gait.amplitude)
 
 
+def test_a_plain_jax_jit_stages_the_packages_compiled_kernel_not_the_rollout(reference):
+    """A user's plain ``jax.jit`` (no compiler options) around ``reward`` or its ``value_and_grad``
+    holds no rollout loop of its own: the kernels run as the package's executables, compiled with
+    its options once per shape (a host callback), so the user's program compiles in moments and
+    the first call costs what ``mj.jit``'s would.  Before, XLA's defaults compiled the inlined
+    rollout for minutes (NoA 6, 6 s: > 8 min and 7.7 GB) into a program several times slower."""
+    import time
+
+    value, _, grad_gait = reference
+    for fn in (_reward_of_amplitude, jax.value_and_grad(_reward_of_amplitude)):
+        lowered = jax.jit(fn).lower(GAIT.amplitude)
+        assert "while" not in lowered.as_text() and "callback" in lowered.as_text()
+        t0 = time.perf_counter()
+        lowered.compile()
+        assert time.perf_counter() - t0 < 5.0, "the user's program compiles the rollout itself"
+    v, g = jax.jit(jax.value_and_grad(_reward_of_amplitude))(GAIT.amplitude)
+    _close(v, value, rtol=1e-12)
+    _close(g, grad_gait.amplitude)
+    # the forward kernel inside the user's jit is the top-level one: no further trace of it
+    _close(mj.reward(MODEL, GAIT, OPTS), value, rtol=1e-12)
+    before = rollout.reward_kernel.traces
+    _close(jax.jit(_reward_of_amplitude)(GAIT.amplitude), value, rtol=1e-12)
+    _close(jax.jit(lambda: mj.reward(MODEL, GAIT, OPTS))(), value, rtol=1e-12)
+    assert rollout.reward_kernel.traces == before
+    # vmapped inside the user's jit: one batched call of the vmapped kernel, the same numbers
+    vm = jax.jit(jax.vmap(lambda g: mj.reward(MODEL, g, OPTS)))(GAITS)
+    _close(vm, mj.batch_rewards(MODEL, GAITS, OPTS), rtol=1e-12)
+
+
 def test_vmap_of_reward_and_of_its_grad():
     _close(jax.vmap(lambda g: mj.reward(MODEL, g, OPTS))(GAITS), mj.batch_rewards(MODEL, GAITS, OPTS), rtol=1e-12)
     per_gait = np.stack([jax.grad(lambda e, p=p, f=f: mj.reward(MODEL, mj.Gait(e, p, f), OPTS))(a)

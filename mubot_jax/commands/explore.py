@@ -7,7 +7,7 @@ import sys
 
 from . import UsageError
 from .arguments import path_type
-from .result_warnings import print_result_warnings
+from .result_warnings import print_other_process_done, print_result_warnings
 from .study_args import add_model_option_args, add_protocol_args, model_options_from_args, protocol_from_args
 from .work import check_work
 
@@ -110,8 +110,6 @@ def run(args) -> int:
     if args.stop_after_updates is not None and args.stop_after_updates < 0:
         raise UsageError("--stop-after-updates must be >= 0")
     from ..study.explore import run_explore
-    from ..presentation.explore_figures import summary_markdown, write_figures
-    from ..io import atomic_write_bytes
 
     settings = settings_from_args(args, grid, preset)
     if args.out is None:
@@ -120,19 +118,29 @@ def run(args) -> int:
     if not res["complete"]:
         print(f"explore stopped after {res['rollouts']} rollouts; rerun the same command to continue")
         return 3
+    if res.get("writer") is False:
+        return print_other_process_done("explore", args.out)
+    return report_explore(res, settings, args.out)
+
+
+def report_explore(res: dict, settings, out, command: str = "explore") -> int:
+    """The end of a finished explore study (also of ``merge``): figures, summary.md (its head
+    printed) and the closing warnings; exit status 1 when no point has a result."""
+    from pathlib import Path
+
+    from ..io import atomic_write_bytes
+    from ..presentation.explore_figures import summary_markdown, write_figures
+
     if len(res["no_result"]) == res["points"]:
-        print(f"mubot-jax explore: error: none of the {res['points']} points has a valid result (every rollout "
-              f"diverged or was invalid; try a smaller --dt or a lower --amplitude-max); see {args.out}/results.csv",
+        print(f"mubot-jax {command}: error: none of the {res['points']} points has a valid result (every rollout "
+              f"diverged or was invalid; try a smaller --dt or a lower --amplitude-max); see {out}/results.csv",
               file=sys.stderr)
         return 1
     records = res["records"]
-    figures = write_figures(args.out, records, settings.grid)
-    from pathlib import Path
-
+    figures = write_figures(out, records, settings.grid)
     text = summary_markdown(records, settings.grid, settings)
-    atomic_write_bytes(Path(args.out) / "summary.md", text.encode())
+    atomic_write_bytes(Path(out) / "summary.md", text.encode())
     print("\n".join(text.splitlines()[:5]))
-    print(f"results: {args.out}/results.csv, {args.out}/summary.md, figures: "
-          + ", ".join(f"{args.out}/figures/{f}" for f in figures))
+    print(f"results: {out}/results.csv, {out}/summary.md, figures: " + ", ".join(f"{out}/figures/{f}" for f in figures))
     print_result_warnings(res, "points", res["points"], settings)
     return 0

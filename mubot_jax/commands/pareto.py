@@ -14,6 +14,7 @@ import os
 import sys
 
 from .arguments import path_type, power_weights_type
+from .result_warnings import print_other_process_done
 from .study_args import add_protocol_args, protocol_from_args
 from .swim_args import add_model_args, build_model
 from .work import check_work
@@ -67,12 +68,16 @@ def run(args) -> int:
     # the folder is made and probed for writing once the arguments are checked, before any compile,
     # as sweep and explore make theirs: a --out under a file, in an unwritable folder or under /proc
     # is refused in one line at once, not after the whole front has been searched
-    out = ensure_folder(args.out)
+    from .. import distributed
+
+    writer = distributed.is_writer()  # a multi-process front: every process searches, process 0 writes
+    distributed.check_same_settings("pareto settings", repr((model, list(weights), protocol, args.cost)))
+    out = ensure_folder(args.out) if writer else args.out
     hm = labels["hm"] or "custom"
     print(f"pareto: NoA {model.noa}, stiffness {labels['stiffness']}, {hm}, {len(weights)} weights × "
           f"{protocol.updates} updates × {protocol.rollouts} rollouts, seed {protocol.seed}", flush=True)
     with update_bar(protocol.updates, desc="EPHE updates (all weights)", log=sys.stderr,
-                    enabled=not args.no_progress) as bar:
+                    enabled=writer and not args.no_progress) as bar, distributed.across_processes():
 
         def progress(done, total, best_m_s):
             if bar is not None:
@@ -82,6 +87,8 @@ def run(args) -> int:
 
         res = pareto_front(model, weights, options, jax.random.PRNGKey(protocol.seed), updates=protocol.updates,
                            config=config, cost=args.cost, callback=progress)
+    if not writer:
+        return print_other_process_done("pareto", out)
     print(f"{'w (m/s)/W':>10} {'U cm/s':>8} {'P_el mW':>8} {'J/m':>8} {'CoT':>8}  front")
     for i, w in enumerate(res.weights):
         print(f"{w:10.4g} {100 * res.speed_m_s[i]:8.3f} {1e3 * res.electrical_power_W[i]:8.2f} "

@@ -40,3 +40,12 @@ def print_result_warnings(res: dict, what: str, of: int, settings) -> None:
     line = diverged_warning(res["diverged"], what, of, p.repeats * p.updates * p.rollouts, p.dt, res["no_result"])
     if line:
         print(line, file=sys.stderr)
+
+
+def print_other_process_done(command: str, out) -> int:
+    """The closing line of a process other than the writer in a multi-process study (exit 0)."""
+    from .. import distributed
+
+    print(f"{command}: process {distributed.process_index()} of {distributed.process_count()} done; "
+          f"process 0 wrote the results to {out}")
+    return 0

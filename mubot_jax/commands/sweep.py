@@ -8,7 +8,7 @@ import sys
 from .. import defaults as _d
 from . import UsageError
 from .arguments import path_type
-from .result_warnings import print_result_warnings
+from .result_warnings import print_other_process_done, print_result_warnings
 from .study_args import add_model_option_args, add_protocol_args, model_options_from_args, protocol_from_args
 from .work import check_work
 
@@ -76,8 +76,6 @@ def settings_from_args(args):
 
 
 def run(args) -> int:
-    from ..campaign.report import write_report
-    from ..campaign.scorecard import markdown_table
     from ..study.sweep import run_sweep
 
     settings = settings_from_args(args)
@@ -92,14 +90,26 @@ def run(args) -> int:
     if not res["complete"]:
         print(f"sweep stopped after {res['rollouts']} rollouts; rerun the same command to continue")
         return 3
+    if res.get("writer") is False:
+        return print_other_process_done("sweep", args.out)
+    return report_sweep(res, settings, args.out)
+
+
+def report_sweep(res: dict, settings, out, command: str = "sweep") -> int:
+    """The end of a finished sweep (also of ``merge``): the report (figures, summary.md, the
+    scorecard, printed) and the closing warnings; exit status 1 when no case has a result."""
+    from ..campaign.report import write_report
+    from ..campaign.scorecard import markdown_table
+
+    n_cases = len(settings.noa) * len(settings.cases())
     missing = res["no_result"]
     if len(missing) == n_cases:
         # nothing to report: say so instead of drawing empty figures
-        print(f"mubot-jax sweep: error: none of the {n_cases} cases has a valid result (every rollout diverged "
-              f"or was invalid; try a smaller --dt or a lower --amplitude-max); see {args.out}/results.csv",
+        print(f"mubot-jax {command}: error: none of the {n_cases} cases has a valid result (every rollout diverged "
+              f"or was invalid; try a smaller --dt or a lower --amplitude-max); see {out}/results.csv",
               file=sys.stderr)
         return 1
-    report = write_report(args.out)
+    report = write_report(out)
     print("\n".join(["Claims scorecard (docs/scorecard.md):", *markdown_table(report["scorecard"])]))
     print_result_warnings(res, "cases", n_cases, settings)
     return 0

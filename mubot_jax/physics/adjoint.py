@@ -414,7 +414,7 @@ def _value_and_grad(model, gait, state, options, reverse, lanes):
     return value, gm, gg, gs
 
 
-@jit(static_argnames=("options", "reverse"))
+@jit(static_argnames=("options", "reverse"), nested="callback")
 def batched_gradient_kernel(model: Model, gaits: Gait, options: SimOptions, reverse: ReverseMode,
                             state: State | None = None):
     """Rewards (B,) m/s and their gradients ``(rewards, grad_model, grad_gait, grad_state)`` of a

@@ -10,7 +10,10 @@ window [T − window, T], projected on the head's circular-mean swimming directi
 divided by the window length.  It is signed: swimming backwards gives a negative reward.
 
 JAX transforms (docs/gradients.md, "Transforms of the public functions"): all three compose with
-``jax.jit``, ``jax.vmap``, ``jax.grad`` / ``jax.value_and_grad`` and their nesting.  The gradient of
+``jax.jit``, ``jax.vmap``, ``jax.grad`` / ``jax.value_and_grad`` and their nesting; under a user's
+trace the kernels of :func:`reward` and :func:`batch_rewards` run as the package's own compiled
+executables (``nested="callback"`` in :func:`mubot_jax.xla.jit`), so a plain ``jax.jit`` around
+them is not the XLA-defaults trap it would be for an inlined rollout.  The gradient of
 :func:`reward` and :func:`batch_rewards` is a ``jax.custom_vjp`` whose forward pass runs the batched
 discrete adjoint (:func:`~mubot_jax.physics.adjoint.batched_gradient_kernel`, the kernel of
 :func:`~mubot_jax.physics.gradients.reward_and_grad`), because ordinary reverse mode through the
@@ -31,6 +34,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import distributed
 from ..checks import check_resolution
 from ..xla import jit
 from . import dynamics
@@ -177,7 +181,7 @@ def check_drive(gaits: Gait, options) -> None:
 simulate_kernel = jit(_simulate, static_argnames=("options",))
 simulate_kernel.__doc__ = """The jitted kernel of :func:`simulate` (no conversion): ``(model, gait, options, state)``."""
 
-reward_kernel = jit(_reward, static_argnames=("options",))
+reward_kernel = jit(_reward, static_argnames=("options",), nested="callback")
 reward_kernel.__doc__ = """The jitted forward kernel of :func:`reward` (no gradient rule): ``(model, gait, options,
 state)`` → m/s."""
 
@@ -252,8 +256,9 @@ def reward(model: Model, gait: Gait, options: SimOptions = SimOptions(), state: 
     ``jax.grad`` / ``jax.value_and_grad``: the gradient runs the batched discrete adjoint (the
     kernel of :func:`~mubot_jax.physics.gradients.reward_and_grad`, module docstring), not reverse
     mode through the time loop.  Composes with ``jax.jit`` and ``jax.vmap``; forward mode
-    (``jax.jvp``) is not defined.  Inside your own ``jax.jit`` on the CPU, pass
-    ``compiler_options=mubot_jax.xla.compiler_options()`` (or use ``mubot_jax.jit``).
+    (``jax.jvp``) is not defined.  Inside your own plain ``jax.jit`` (or ``mubot_jax.jit``) the
+    kernels run as the package's own compiled executables, through a host callback
+    (:mod:`mubot_jax.xla`): the same compile and speed as a top-level call.
     """
     check_swimmer(model, gait, options)
     check_state(model, state)
@@ -283,7 +288,7 @@ def check_batch(model: Model, gaits: Gait) -> int:
     return batch
 
 
-@jit(static_argnames=("options",))
+@jit(static_argnames=("options",), nested="callback")
 def batched_reward_kernel(model: Model, gait: Gait, options: SimOptions):
     """The jitted, unsharded forward kernel of :func:`batch_rewards` (no checks): rewards (B,), m/s."""
     return jax.vmap(lambda m, g: _reward(m, g, options), in_axes=(batch_axes(model), 0))(model, gait)
@@ -348,6 +353,8 @@ def batch_rewards(model: Model, gaits: Gait, options: SimOptions = SimOptions(),
     batch = check_batch(model, gaits)
     check_drive(gaits, options)
     model, gaits = split_over_devices(as_float(model), as_float(gaits), shard)
+    if shard and distributed.spans_processes():  # every process's devices ran a part: all of it, on each
+        return jnp.asarray(distributed.gather(_batch_call(options, model, gaits))[:batch])
     return _batch_call(options, model, gaits)[:batch]
 
 
@@ -357,17 +364,21 @@ def split_over_devices(model: Model, gaits: Gait, shard: bool = True) -> tuple[M
     copies of the last rollout (the caller drops the padding again: results ``[:B]``); otherwise
     unchanged.  Model leaves shared by the batch (scalars) stay as they are."""
     batch = int(np.shape(gaits.frequency)[0])
-    devices = jax.local_devices()
-    if not shard or len(devices) == 1 or batch < len(devices):
+    # inside mubot_jax.distributed.across_processes(): the devices of every process, from host
+    # values (each process passes the same batch, so each lays out the same global array)
+    across = shard and distributed.spans_processes()
+    devices = jax.devices() if across else jax.local_devices()
+    if not across and (not shard or len(devices) == 1 or batch < len(devices)):
         return model, gaits
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     pad = -batch % len(devices)
     axes = batch_axes(model)
+    xp = np if across else jnp
 
     def padded(x):
-        x = jnp.asarray(x)
-        return jnp.concatenate([x, jnp.repeat(x[-1:], pad, axis=0)]) if pad else x
+        x = xp.asarray(x)
+        return xp.concatenate([x, xp.repeat(x[-1:], pad, axis=0)]) if pad else x
 
     mesh = Mesh(np.array(devices), ("batch",))
     sharding, replicated = NamedSharding(mesh, PartitionSpec("batch")), NamedSharding(mesh, PartitionSpec())
@@ -376,7 +387,8 @@ def split_over_devices(model: Model, gaits: Gait, shard: bool = True) -> tuple[M
     # when built on the host and replicated when a jitted map of sharded inputs built them, and
     # each placement compiled the kernel again (a co-design's second step recompiled its gradient)
     model = jax.tree_util.tree_map(
-        lambda x, a: jax.device_put(x, replicated) if a is None else jax.device_put(padded(x), sharding), model, axes
+        lambda x, a: jax.device_put(xp.asarray(x), replicated) if a is None else jax.device_put(padded(x), sharding),
+        model, axes
     )
     return model, gaits
 

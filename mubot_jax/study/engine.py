@@ -35,6 +35,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import distributed
 from ..optimise import ephe, refine
 from ..optimise.policy_search import ephe_update
 from ..physics.gait import Gait, gait_to_dict, gait_to_vector, vector_to_gait
@@ -123,9 +124,23 @@ def check_settings(out: Path, settings, legacy: dict | None = None) -> dict:
         # (a temp file alone is the leftover of a crash during this very write, and the lock is
         # this run's own: the folder is ours)
         raise SettingsMismatch(f"{out} is not empty and has no settings.json; use another --out folder")
-    # what created the folder rides beside the settings, outside their digest (mubot_jax.provenance)
-    atomic_write_json(path, {"hash": d_hash, "settings": d, "software": software()})
+    # what created the folder rides beside the settings, outside their digest (mubot_jax.provenance);
+    # the mark says that every checkpoint of this folder has a journal (:func:`save_checkpoint`)
+    atomic_write_json(path, {"hash": d_hash, "settings": d, "software": software(), "checkpoint_journals": True})
     return d
+
+
+def _folder_settings_record(out: Path) -> tuple:
+    """``(settings hash, journalled?)`` of the folder ``out`` as its ``settings.json`` records them
+    (``(None, False)`` when it cannot be read: the run's own check of it speaks first)."""
+    try:
+        rec = json.loads((Path(out) / "settings.json").read_text())
+    except (OSError, ValueError):
+        return None, False
+    if not isinstance(rec, dict):
+        return None, False
+    h = rec.get("hash") if isinstance(rec.get("hash"), str) else None
+    return h, rec.get("checkpoint_journals") is True
 
 
 # ---- checkpoints ---------------------------------------------------------------------------------
@@ -169,9 +184,23 @@ def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int,
         elif before and isinstance(before.get("previous"), dict) and before["previous"].get("sha256") == old:
             n = before["previous"].get("updates_done")  # a crash came between the last two writes
         previous = {"sha256": old, "updates_done": n}
+    settings_digest, _ = _folder_settings_record(path.parent.parent)
     atomic_write_json(journal_path(path), {"updates_done": int(done), "sha256": hashlib.sha256(data).hexdigest(),
-                                           "previous": previous})
+                                           "previous": previous, "settings_hash": settings_digest})
     atomic_write_bytes(path, data)
+
+
+def adopt_checkpoint(source: Path, dest: Path) -> None:
+    """Copy a verified checkpoint into another folder (:mod:`mubot_jax.study.merge`) with a journal
+    of its own: the same digest and update count, the destination folder's settings hash."""
+    data = Path(source).read_bytes()
+    with np.load(io.BytesIO(data), allow_pickle=False) as z:
+        done = int(z["updates_done"])
+    settings_digest, _ = _folder_settings_record(Path(dest).parent.parent)
+    Path(dest).parent.mkdir(parents=True, exist_ok=True)
+    atomic_write_json(journal_path(dest), {"updates_done": done, "sha256": hashlib.sha256(data).hexdigest(),
+                                           "previous": None, "settings_hash": settings_digest})
+    atomic_write_bytes(Path(dest), data)
 
 
 def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
@@ -239,8 +268,18 @@ def load_checkpoint(path: Path, protocol, noa: int, n_points: int):
     if not np.array_equal(arrays["state_n_invalid"], ni.sum(axis=0)):
         raise damaged("has invalid-rollout counts that disagree with its learning curves")
     # a well-formed edit passes every check above: the journal names the bytes this package wrote
-    # (a folder from before journals has none, and its checkpoints are read as they are)
+    # (a folder from before journals has none, and its checkpoints are read as they are; in a
+    # journalled folder a checkpoint without one was not written by a run: the journal goes first)
     journal = _read_journal(path)
+    settings_digest, journalled = _folder_settings_record(path.parent.parent)
+    if journal is None and journalled:
+        raise DamagedFile(f"checkpoint {path} has no journal {journal_path(path)} (deleted or damaged), which every "
+                          f"checkpoint of this folder has; delete the checkpoint to recompute NoA {noa} from the "
+                          "start (the other groups are kept)")
+    if journal is not None and settings_digest is not None and journal.get("settings_hash") not in (None, settings_digest):
+        raise DamagedFile(f"checkpoint {path} was computed under other settings (its journal names settings hash "
+                          f"{journal.get('settings_hash')}, settings.json {settings_digest}: copied from another "
+                          f"folder?); delete it and the journal to recompute NoA {noa} from the start")
     if journal is not None:
         digest = hashlib.sha256(data).hexdigest()
         prev = journal.get("previous") if isinstance(journal.get("previous"), dict) else {}
@@ -307,16 +346,34 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
     m = protocol.rollouts
     path = checkpoint_path(out, noa)
     keys, init_keys = search_keys(protocol, noa, points)
-    if path.exists():
-        states, curves, done, saved_keys = load_checkpoint(path, protocol, noa, len(points))
-        if saved_keys.shape != keys.shape or not np.array_equal(saved_keys, keys):
-            raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
-    else:
-        states = ephe.batch_init(jnp.asarray(init_keys), cfg)
+    writer = distributed.is_writer()
+
+    def fresh():
         curves = {k: np.full((protocol.updates, s_count), np.nan) for k in ("mean_reward", "max_reward")}
         curves["n_invalid"] = np.zeros((protocol.updates, s_count), np.int64)
-        done = 0
-        save_checkpoint(path, states, curves, done, keys)
+        return ephe.batch_init(jnp.asarray(init_keys), cfg), curves, 0
+
+    # the writer (the only process of a one-process run) reads the group's state or starts it;
+    # the other processes of a multi-process run continue from what it broadcasts
+    error = None
+    if writer:
+        try:
+            if path.exists():
+                states, curves, done, saved_keys = load_checkpoint(path, protocol, noa, len(points))
+                if saved_keys.shape != keys.shape or not np.array_equal(saved_keys, keys):
+                    raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
+            else:
+                states, curves, done = fresh()
+                save_checkpoint(path, states, curves, done, keys)
+        except ValueError as exc:  # DamagedFile, SettingsMismatch: said by every process
+            error = exc
+    distributed.writer_outcome(error)
+    if distributed.process_count() > 1:
+        start = (states, curves, done) if writer else fresh()
+        got = distributed.broadcast(start)
+        if not writer:  # the writer's own values as they are; the others take them in its dtypes
+            states, curves, done = jax.tree_util.tree_map(lambda t, b: np.asarray(b, np.asarray(t).dtype), start, got)
+            states, done = jax.tree_util.tree_map(jnp.asarray, states), int(done)
     if done >= protocol.updates:
         return 0, False
     models = group_models(protocol, points)
@@ -325,11 +382,13 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
     for u in range(done, protocol.updates):
         if budget is not None and budget[0] <= 0:
             return n_roll, True
-        states, info, _, _ = ephe_update(states, _update_keys(keys, u), models, opts, cfg, amplitude_scale=scale)
+        with distributed.across_processes():  # one process: as it reads
+            states, info, _, _ = ephe_update(states, _update_keys(keys, u), models, opts, cfg, amplitude_scale=scale)
         curves["mean_reward"][u] = np.asarray(info["mean_reward"])
         curves["max_reward"][u] = np.asarray(info["max_reward"])
         curves["n_invalid"][u] = np.asarray(info["n_invalid"])
-        save_checkpoint(path, states, curves, u + 1, keys)
+        if writer:
+            save_checkpoint(path, states, curves, u + 1, keys)
         n_roll += s_count * m
         if pbar is not None:
             pbar.update(1)
@@ -383,6 +442,7 @@ def optimise(protocol, out, groups: dict, *, progress=True, stop_after_updates=N
     budget = None if stop_after_updates is None else [int(stop_after_updates)]
     t0 = time.perf_counter()
     n_roll = 0
+    progress = progress and distributed.is_writer()  # one bar for a multi-process run: the writer's
     initial = updates_done(protocol, out, groups) if progress else 0
     with update_bar(protocol.updates * len(groups), initial=initial, log=log, enabled=progress) as pbar:
         for noa, points in groups.items():
@@ -741,41 +801,63 @@ def run_study(study: Study, out, *, progress: bool = True, stop_after_updates: i
     """
     if log == "stderr":
         log = sys.stderr
-    out = ensure_folder(out)
-    with folder_lock(out):  # a second run on this folder is refused, not raced
-        check_settings(out, study.settings, legacy=study.legacy_settings)
-        stale = clear_stale_temp_files(out)
-        if stale and log is not None:
-            print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
+    # a multi-process run (mubot_jax.distributed): every process runs the same study, process 0
+    # alone touches the folder (its refusals are raised on every process)
+    distributed.check_same_settings(f"{study.noun} settings", json.dumps(study.settings.to_dict(), sort_keys=True))
+    writer = distributed.is_writer()
+    with contextlib.ExitStack() as stack:
+        error = None
+        if writer:
+            try:
+                out = ensure_folder(out)
+                stack.enter_context(folder_lock(out))  # a second run on this folder is refused, not raced
+                check_settings(out, study.settings, legacy=study.legacy_settings)
+                stale = clear_stale_temp_files(out)
+                if stale and log is not None:
+                    print(f"removed {len(stale)} temp file(s) left in {out} by an interrupted write", file=log)
+            except (ValueError, OSError) as exc:
+                error = exc
+        distributed.writer_outcome(error)
         t0 = time.perf_counter()
         groups = study.groups()
         n_roll, stopped, t_opt = optimise(study.settings.protocol, out, groups, progress=progress,
                                           stop_after_updates=stop_after_updates, callback=callback, log=log)
         if stopped:
             return {"complete": False, "rollouts": n_roll, "wall_s": time.perf_counter() - t0}
-        records = None
-        if n_roll == 0 and study.is_marked_finished(out):
-            changed = study.changed_derived_files(out)
-            if changed and log is not None:
-                shown = ", ".join(changed[:3]) + (f" and {len(changed) - 3} more" if len(changed) > 3 else "")
-                print(f"{shown} in {out} changed after the {study.noun} finished: re-analysing the {study.noun} "
-                      "from its checkpoints (its records and results files are derived from them)", file=log)
-            records = None if changed else study.finished_records(out, log)
-        if records is not None:
-            # finished earlier and analysed by this version of the analysis: nothing to redo
-            if log is not None:
-                print(f"{study.noun} already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
-            summary = study.summarise(out, records)
-            return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
-                    **summary}
-        records = study.finalise(out, groups, log=log if progress else None)
-        atomic_write_json(out / FINISHED_FILE, {**study.finished_marker(), "files": study.derived_digests(out),
-                                                "software": software()})
-        wall = time.perf_counter() - t0
-        rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
-        summary = study.summarise(out, records)
+        if not writer:  # the writer analyses the study on its own devices; wait until it has
+            distributed.barrier(f"{study.noun} analysed")
+            return {"complete": True, "rollouts": n_roll, "wall_s": time.perf_counter() - t0, "writer": False}
+        result = _finish(study, out, groups, n_roll, t_opt, t0, progress, log)
+        distributed.barrier(f"{study.noun} analysed")
+        return result
+
+
+def _finish(study, out: Path, groups: dict, n_roll: int, t_opt: float, t0: float, progress: bool, log) -> dict:
+    """The writer's part of :func:`run_study` after the updates (inside the folder lock): serve a
+    verified finished folder, or analyse the study and mark the folder finished."""
+    records = None
+    if n_roll == 0 and study.is_marked_finished(out):
+        changed = study.changed_derived_files(out)
+        if changed and log is not None:
+            shown = ", ".join(changed[:3]) + (f" and {len(changed) - 3} more" if len(changed) > 3 else "")
+            print(f"{shown} in {out} changed after the {study.noun} finished: re-analysing the {study.noun} "
+                  "from its checkpoints (its records and results files are derived from them)", file=log)
+        records = None if changed else study.finished_records(out, log)
+    if records is not None:
+        # finished earlier and analysed by this version of the analysis: nothing to redo
         if log is not None:
-            work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
-                    "no updates left to run (finished earlier; re-analysed)")
-            print(f"{study.noun} done: {summary['done']} in {out}; wall {wall:.1f} s, {work}", file=log)
-        return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, **summary}
+            print(f"{study.noun} already finished in {out} (delete {out / FINISHED_FILE} to re-analyse)", file=log)
+        summary = study.summarise(out, records)
+        return {"complete": True, "rollouts": 0, "wall_s": time.perf_counter() - t0, "rollouts_per_s": 0.0,
+                **summary}
+    records = study.finalise(out, groups, log=log if progress else None)
+    atomic_write_json(out / FINISHED_FILE, {**study.finished_marker(), "files": study.derived_digests(out),
+                                            "software": software()})
+    wall = time.perf_counter() - t0
+    rate = n_roll / t_opt if t_opt > 0 and n_roll else 0.0
+    summary = study.summarise(out, records)
+    if log is not None:
+        work = (f"{n_roll} rollouts in {t_opt:.1f} s ({rate:.1f} rollouts/s)" if n_roll else
+                "no updates left to run (finished earlier; re-analysed)")
+        print(f"{study.noun} done: {summary['done']} in {out}; wall {wall:.1f} s, {work}", file=log)
+    return {"complete": True, "rollouts": n_roll, "wall_s": wall, "rollouts_per_s": rate, **summary}
