@@ -57,10 +57,12 @@ class _CompileNotices:
     DELAY_S = 1.0
     NAMES = {"_reward": "the reward", "_simulate": "the trajectory", "batched_reward_kernel": "the batched rollouts",
              "batched_gradient_kernel": "the batched gradient", "batch_ask": "EPHE sampling",
-             "batch_tell": "the EPHE update", "batch_init": "the EPHE start"}
+             "batch_tell": "the EPHE update", "batch_init": "the EPHE start",
+             "forward_gait_gradient_kernel": "the refinement's gradient"}
     #: what a cold compile of a kernel takes, where it is long enough to plan around (measured on
     #: 2-core VMs, NoA 2-6, 6-s swims: docs/gradients.md, docs/codesign.md)
-    EXPECTED = {"batched_gradient_kernel": "typically 1–4 min on two CPU cores"}
+    EXPECTED = {"batched_gradient_kernel": "typically 1–4 min on two CPU cores",
+                "forward_gait_gradient_kernel": "typically about 1 min on two CPU cores"}
 
     def __init__(self, stream):
         self.stream, self.hits, self._timer, self._announced, self._hits0 = stream, 0, None, False, 0

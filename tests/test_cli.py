@@ -387,6 +387,9 @@ def test_a_gradient_compile_is_announced_with_what_it_usually_takes():
     assert lines[0].startswith("compiling the batched gradient… (typically 1–4 min on two CPU cores;"), lines
     assert lines[2] == "compiling the batched rollouts… (once per shape; the next run loads it from the compile cache)"
     assert all(is_compile_notice(ln) for ln in lines) and len(lines) == 4
+    notices("start", "forward_gait_gradient_kernel", 0.0)
+    assert stream.getvalue().splitlines()[-1].startswith(
+        "compiling the refinement's gradient… (typically about 1 min on two CPU cores;")
 
 
 def test_compile_notices_go_above_a_progress_bar_not_into_it(monkeypatch):
