@@ -227,19 +227,18 @@ def main(argv=None, on_parsed=None) -> int:
                   f"({exc.strerror or exc}); give a writable folder, or 'off'", file=sys.stderr)
             return 2
     flags = (args.coordinator, args.num_processes, args.process_id)
-    if any(v is not None for v in flags) and not all(v is not None for v in flags):
-        print(f"mubot-jax {args.command}: error: --coordinator, --num-processes and --process-id go together",
-              file=sys.stderr)
-        return 2
-    if args.process_id is not None and args.process_id >= args.num_processes:
-        print(f"mubot-jax {args.command}: error: --process-id must be in 0..{args.num_processes - 1}, "
-              f"got {args.process_id}", file=sys.stderr)
+    from . import distributed  # imports no JAX
+
+    try:
+        distributed.check_process_flags(*flags)
+    except ValueError as exc:
+        print(f"mubot-jax {args.command}: error: {exc}", file=sys.stderr)
         return 2
     use_all_host_cores()  # before a command initialises a JAX backend
     quiet_xla_logs()
     import jax
 
-    from . import distributed, xla
+    from . import xla
 
     try:  # joins the other processes (or, without flags and launcher, does nothing)
         distributed.initialize(*flags)

@@ -51,6 +51,17 @@ def cluster_size_from_environment() -> int:
     return 1
 
 
+def check_process_flags(coordinator: str | None, num_processes: int | None, process_id: int | None) -> None:
+    """``ValueError`` in one line unless the three are given together (or none is) and the index
+    is one of the processes.  Imports no JAX: the CLI checks its flags with it before JAX loads."""
+    given = (coordinator, num_processes, process_id)
+    if any(v is not None for v in given) and not all(v is not None for v in given):
+        raise ValueError("--coordinator, --num-processes and --process-id go together (or none, under a cluster "
+                         "launcher that sets them)")
+    if num_processes is not None and not 0 <= process_id < num_processes:
+        raise ValueError(f"--process-id must be in 0..{num_processes - 1}, got {process_id}")
+
+
 def initialize(coordinator: str | None = None, num_processes: int | None = None,
                process_id: int | None = None) -> bool:
     """Join (or start, as process 0) the multi-controller runtime; True when more than one process
@@ -59,14 +70,9 @@ def initialize(coordinator: str | None = None, num_processes: int | None = None,
     Must run before JAX creates a backend; uses CPU collectives (gloo) on CPU hosts."""
     import jax
 
-    given = (coordinator, num_processes, process_id)
-    if all(v is None for v in given) and cluster_size_from_environment() == 1:
+    check_process_flags(coordinator, num_processes, process_id)
+    if coordinator is None and cluster_size_from_environment() == 1:
         return False
-    if any(v is None for v in given) and not all(v is None for v in given):
-        raise ValueError("--coordinator, --num-processes and --process-id go together (or none, under a cluster "
-                         "launcher that sets them)")
-    if num_processes is not None and not 0 <= process_id < num_processes:
-        raise ValueError(f"--process-id must be in 0..{num_processes - 1}, got {process_id}")
     jax.config.update("jax_cpu_collectives_implementation", "gloo")
     jax.distributed.initialize(coordinator_address=coordinator, num_processes=num_processes, process_id=process_id,
                                initialization_timeout=INIT_TIMEOUT_S, heartbeat_timeout_seconds=HEARTBEAT_S)

@@ -310,10 +310,16 @@ def make_edit_folders(base: Path) -> dict:
     return folders
 
 
-def _npz_edit(path: Path, key: str, change) -> None:
+def rewrite_npz(path: Path, **changes) -> None:
+    """Rewrite the ``.npz`` at ``path`` with each named array changed: a function of the old array,
+    a new value, or None to drop it (a well-formed file, unlike a byte-level corruption)."""
     with np.load(path) as z:
         arrays = {k: z[k].copy() for k in z.files}
-    arrays[key] = change(arrays[key])
+    for k, v in changes.items():
+        if v is None:
+            del arrays[k]
+        else:
+            arrays[k] = v(arrays[k]) if callable(v) else v
     path.unlink()
     np.savez(path, **arrays)
 
@@ -390,14 +396,14 @@ CK, JOURNAL, RECORD = "checkpoints/noa1.npz", "checkpoints/noa1.json", "cases/no
 #: (what, start folder, edit(out, folders), run with C_d changed?, expected, fragment)
 STATE_EDITS = [
     ("checkpoint: one search-mean entry +0.1 (folder finished)", "full",
-     lambda out, f: _npz_edit(out / CK, "state_mean", _plus_tenth), False, "refused", "is not the one its journal"),
+     lambda out, f: rewrite_npz(out / CK, state_mean=_plus_tenth), False, "refused", "is not the one its journal"),
     ("checkpoint: one search-mean entry +0.1, finished.json deleted", "full",
-     lambda out, f: (_npz_edit(out / CK, "state_mean", _plus_tenth), (out / "finished.json").unlink()), False,
+     lambda out, f: (rewrite_npz(out / CK, state_mean=_plus_tenth), (out / "finished.json").unlink()), False,
      "refused", "is not the one its journal"),
     ("checkpoint of an interrupted run: one search-mean entry +0.1", "part",
-     lambda out, f: _npz_edit(out / CK, "state_mean", _plus_tenth), False, "refused", "is not the one its journal"),
+     lambda out, f: rewrite_npz(out / CK, state_mean=_plus_tenth), False, "refused", "is not the one its journal"),
     ("checkpoint: the last learning-curve entry raised", "full",
-     lambda out, f: (_npz_edit(out / CK, "curve_max_reward", _raise_last_curve_entry),
+     lambda out, f: (rewrite_npz(out / CK, curve_max_reward=_raise_last_curve_entry),
                      (out / "finished.json").unlink()), False, "refused", "is not the one its journal"),
     ("checkpoint rolled back two updates (its journal kept)", "full", _copy_from("part", CK), False,
      "refused", "is not the one its journal"),
@@ -407,10 +413,10 @@ STATE_EDITS = [
      lambda out, f: _journal_ahead(out), False, "identical", None),
     ("journal deleted", "full", lambda out, f: (out / JOURNAL).unlink(), False, "refused", "has no journal"),
     ("journal deleted and the checkpoint edited", "full",
-     lambda out, f: ((out / JOURNAL).unlink(), _npz_edit(out / CK, "state_mean", _plus_tenth)), False,
+     lambda out, f: ((out / JOURNAL).unlink(), rewrite_npz(out / CK, state_mean=_plus_tenth)), False,
      "refused", "has no journal"),
     ("journal deleted and the checkpoint edited, finished.json deleted", "full",
-     lambda out, f: ((out / JOURNAL).unlink(), _npz_edit(out / CK, "state_mean", _plus_tenth),
+     lambda out, f: ((out / JOURNAL).unlink(), rewrite_npz(out / CK, state_mean=_plus_tenth),
                      (out / "finished.json").unlink()), False, "refused", "has no journal"),
     ("checkpoint and journal copied from a study of another C_d", "full", _copy_from("other", CK, JOURNAL), False,
      "refused", "was computed under other settings"),

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from fault_catalogue import (CLI_CASES, STATE_EDITS, TINY_SWEEP, api_cases, make_edit_folders, prepare_inputs,
-                             run_state_edit, tiny_settings)
+                             rewrite_npz, run_state_edit, tiny_settings)
 from mubot_jax.cli import is_compile_notice
 from mubot_jax.cli import main as _main
 from mubot_jax.io import LOCK_NAME, DamagedFile, FolderBusy, folder_lock
@@ -122,17 +122,6 @@ def _journals(folder):
     return {p.name: p.read_bytes() for p in (folder / "checkpoints").glob("noa*.json") if p.stem[3:].isdigit()}
 
 
-def _rewrite(path, **changes):
-    a = _arrays(path)
-    for k, v in changes.items():
-        if v is None:
-            del a[k]
-        else:
-            a[k] = v(a[k]) if callable(v) else v
-    path.unlink()
-    np.savez(path, **a)
-
-
 def _flip_byte(path):
     data = bytearray(path.read_bytes())
     data[len(data) // 2] ^= 0x40
@@ -155,15 +144,15 @@ CORRUPTIONS = {
     "empty": (lambda p: p.write_bytes(b""), "cannot be read"),
     "bit-flipped": (_flip_byte, "checkpoint"),  # caught by the zip CRC or by the checks after it
     "a folder in its place": (_as_folder, "is not a file"),
-    "incomplete (a key missing)": (lambda p: _rewrite(p, curve_max_reward=None), "lacks curve_max_reward"),
-    "impossible shape": (lambda p: _rewrite(p, state_mean=lambda m: m[:, :1]), "shape"),
-    "wrong update count": (lambda p: _rewrite(p, updates_done=np.asarray(2)), "updates were done"),
-    "update count beyond the settings": (lambda p: _rewrite(p, updates_done=np.asarray(7)), "outside"),
-    "NaN means": (lambda p: _rewrite(p, state_mean=_nan_mean), "non-finite"),
-    "short learning curves": (lambda p: _rewrite(p, curve_mean_reward=lambda c: c[:2]), "shape"),
+    "incomplete (a key missing)": (lambda p: rewrite_npz(p, curve_max_reward=None), "lacks curve_max_reward"),
+    "impossible shape": (lambda p: rewrite_npz(p, state_mean=lambda m: m[:, :1]), "shape"),
+    "wrong update count": (lambda p: rewrite_npz(p, updates_done=np.asarray(2)), "updates were done"),
+    "update count beyond the settings": (lambda p: rewrite_npz(p, updates_done=np.asarray(7)), "outside"),
+    "NaN means": (lambda p: rewrite_npz(p, state_mean=_nan_mean), "non-finite"),
+    "short learning curves": (lambda p: rewrite_npz(p, curve_mean_reward=lambda c: c[:2]), "shape"),
     "curves edited beyond the update count": (
-        lambda p: _rewrite(p, curve_max_reward=lambda c: np.where(np.isnan(c), 0.05, c)), "beyond"),
-    "invalid counts that disagree": (lambda p: _rewrite(p, state_n_invalid=lambda n: n + 1), "disagree"),
+        lambda p: rewrite_npz(p, curve_max_reward=lambda c: np.where(np.isnan(c), 0.05, c)), "beyond"),
+    "invalid counts that disagree": (lambda p: rewrite_npz(p, state_n_invalid=lambda n: n + 1), "disagree"),
 }
 
 

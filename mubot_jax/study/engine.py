@@ -164,11 +164,13 @@ def _read_journal(path: Path):
     return rec if isinstance(rec, dict) and isinstance(rec.get("sha256"), str) else None
 
 
-def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys) -> None:
+def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int, keys,
+                    settings_hash: str | None) -> None:
     """Write a group's checkpoint, its journal first.  The journal names this checkpoint's digest
     and the digest of the one on disk it replaces, so that a crash between the two writes (journal
     new, checkpoint old) leaves a folder that continues, while a checkpoint edited or swapped for
-    another afterwards matches neither and is refused (:func:`load_checkpoint`)."""
+    another afterwards matches neither and is refused (:func:`load_checkpoint`); and the folder's
+    ``settings_hash`` (``settings.json``'s), so that one copied from another study is refused too."""
     buf = io.BytesIO()
     arrays = {f"state_{f.name}": np.asarray(getattr(states, f.name)) for f in dataclasses.fields(states)}
     arrays.update({f"curve_{k}": np.asarray(v) for k, v in curves.items()})
@@ -184,9 +186,8 @@ def save_checkpoint(path: Path, states: ephe.EPHEState, curves: dict, done: int,
         elif before and isinstance(before.get("previous"), dict) and before["previous"].get("sha256") == old:
             n = before["previous"].get("updates_done")  # a crash came between the last two writes
         previous = {"sha256": old, "updates_done": n}
-    settings_digest, _ = _folder_settings_record(path.parent.parent)
     atomic_write_json(journal_path(path), {"updates_done": int(done), "sha256": hashlib.sha256(data).hexdigest(),
-                                           "previous": previous, "settings_hash": settings_digest})
+                                           "previous": previous, "settings_hash": settings_hash})
     atomic_write_bytes(path, data)
 
 
@@ -356,6 +357,7 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
     # the writer (the only process of a one-process run) reads the group's state or starts it;
     # the other processes of a multi-process run continue from what it broadcasts
     error = None
+    settings_digest = _folder_settings_record(out)[0] if writer else None  # read once: every journal names it
     if writer:
         try:
             if path.exists():
@@ -364,7 +366,7 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
                     raise SettingsMismatch(f"checkpoint {path} does not match these settings; use another --out folder")
             else:
                 states, curves, done = fresh()
-                save_checkpoint(path, states, curves, done, keys)
+                save_checkpoint(path, states, curves, done, keys, settings_digest)
         except ValueError as exc:  # DamagedFile, SettingsMismatch: said by every process
             error = exc
     distributed.writer_outcome(error)
@@ -388,7 +390,7 @@ def run_group(protocol, out, noa, points, pbar=None, budget=None, callback=None)
         curves["max_reward"][u] = np.asarray(info["max_reward"])
         curves["n_invalid"][u] = np.asarray(info["n_invalid"])
         if writer:
-            save_checkpoint(path, states, curves, u + 1, keys)
+            save_checkpoint(path, states, curves, u + 1, keys, settings_digest)
         n_roll += s_count * m
         if pbar is not None:
             pbar.update(1)

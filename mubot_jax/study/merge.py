@@ -13,29 +13,12 @@ the summary and figures of the whole study, byte for byte (tests/test_merge.py).
 
 from __future__ import annotations
 
-import json
 import shutil
 from pathlib import Path
 
-from ..io import DamagedFile, ensure_folder, folder_lock, is_own_bookkeeping
+from ..io import ensure_folder, folder_lock, is_own_bookkeeping
 from . import engine
-
-
-def _settings_record(folder: Path) -> dict:
-    path = Path(folder) / "settings.json"
-    if not path.is_file():
-        raise ValueError(f"{folder} is not a study's results folder (no settings.json)")
-    try:
-        rec = json.loads(path.read_text())
-    except (OSError, ValueError) as exc:
-        raise DamagedFile(f"{path} cannot be read as a study's settings ({exc})") from None
-    if not (isinstance(rec, dict) and isinstance(rec.get("settings"), dict)):
-        raise DamagedFile(f"{path} does not hold a study's settings (no 'settings' object)")
-    return rec["settings"]
-
-
-def _kind(settings: dict) -> str:
-    return "explore" if "grid" in settings else "sweep"
+from .results import read_settings, study_kind
 
 
 def _noa_of(settings: dict, kind: str) -> list:
@@ -75,14 +58,15 @@ def merged_settings(folders) -> tuple:
     folders = [Path(f) for f in folders]
     if len(folders) < 2:
         raise ValueError("give at least two folders to merge")
-    recs = [_settings_record(f) for f in folders]
-    kind = _kind(recs[0])
+    recs = [read_settings(f) for f in folders]
+    kind = study_kind(recs[0])
     first = _without_noa(recs[0], kind)
     seen: dict = {}
     for f, rec in zip(folders, recs):
-        if _kind(rec) != kind:
-            raise ValueError(f"{f} holds an {_kind(rec)} study and {folders[0]} a {kind}: merge studies of one kind")
-        other = _without_noa(rec, _kind(rec))
+        if study_kind(rec) != kind:
+            raise ValueError(f"{f} holds an {study_kind(rec)} study and {folders[0]} a {kind}: merge studies of one "
+                             "kind")
+        other = _without_noa(rec, kind)
         if other != first:
             diff = sorted(k for k in set(other) | set(first) if other.get(k) != first.get(k))
             raise ValueError(f"{f} was made with other settings than {folders[0]} (differs in: {', '.join(diff)}); "

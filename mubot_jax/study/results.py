@@ -125,11 +125,21 @@ def _csv_rows(path: Path) -> list[dict]:
         raise ValueError(f"{path}: not a readable results table ({exc})") from None
 
 
-def _settings(folder: Path) -> dict:
+def read_settings(folder) -> dict:
+    """The ``settings`` object of a sweep's or explore study's ``settings.json``; ``ValueError``
+    (:class:`~mubot_jax.io.DamagedFile` for a damaged file) in one line naming the file."""
+    folder = Path(folder)
+    if not (folder / "settings.json").is_file():
+        raise ValueError(f"{folder} is not a study's results folder (no settings.json)")
     rec = read_json(folder / "settings.json", "study's settings (settings.json)")
     if not (isinstance(rec, dict) and isinstance(rec.get("settings"), dict)):
         raise ValueError(f"{folder / 'settings.json'} does not hold a study's settings")
     return rec["settings"]
+
+
+def study_kind(settings: dict) -> str:
+    """"explore" or "sweep": which study a :func:`read_settings` object is of."""
+    return "explore" if "grid" in settings else "sweep"
 
 
 def _sweep_rows(folder: Path, settings: dict) -> list[dict]:
@@ -243,11 +253,11 @@ def load_study(path, *, frame: bool | None = None) -> StudyResults:
                                         "duration", "window", "dt", "cost", "mass_kg") if k in doc}
         kind, software = "pareto", doc.get("software") if isinstance(doc.get("software"), dict) else None
     elif (folder / "settings.json").is_file():
-        settings = _settings(folder)
+        settings = read_settings(folder)
         if not (folder / "results.csv").is_file():
             raise ValueError(f"{folder} has no results.csv yet: the study is not finished (rerun its command "
                              "to continue it)")
-        kind = "explore" if "grid" in settings else "sweep"
+        kind = study_kind(settings)
         rows = _sweep_rows(folder, settings) if kind == "sweep" else _csv_rows(folder / "results.csv")
         software = folder_software(folder)
     else:
