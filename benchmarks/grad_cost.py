@@ -33,6 +33,11 @@ them) the way ``batch_rewards`` and ``batch_reward_and_grad`` lay it out
 (``rollout.split_over_devices``); with more than one, ``forward, 1 device`` and ``adjoint, 1 device``
 are timed as well.
 
+``--layouts stage-loop,unrolled`` also builds every gradient variant with the RK4 step unrolled
+into four copies of the vector field (the gradient programs' layout before the stage loop;
+``mubot_jax.physics.integrate``), named ``<variant> [unrolled]``: the two layouts' compile and run
+times in one run.  The forward variants always run the unrolled step (the EPHE rollouts' layout).
+
 Ratios are gradient time ÷ the faster forward time at the same batch (``--batch``).  Timing: every variant is
 compiled first, then the variants are timed in interleaved rounds and each keeps its fastest
 call (``--repeats`` rounds), so load from other processes on a shared machine biases all of them
@@ -76,7 +81,12 @@ def main(argv=None):
                    help="host CPU devices the batch is split over, as the public batched APIs split it "
                         "(the CLI makes one per core); with more than one, the forward and the adjoint "
                         "are also timed on one device")
+    p.add_argument("--layouts", default="stage-loop",
+                   help="comma list of the gradient programs' RK4 layouts: stage-loop (the library's), unrolled")
     args = p.parse_args(argv)
+    layouts = [v.strip() for v in args.layouts.split(",") if v.strip()]
+    if not layouts or set(layouts) - {"stage-loop", "unrolled"}:
+        p.error(f"--layouts must be a comma list of stage-loop, unrolled; got {args.layouts!r}")
     if args.devices > 1:  # before JAX initialises its backend
         os.environ["XLA_FLAGS"] = (
             os.environ.get("XLA_FLAGS", "") + f" --xla_force_host_platform_device_count={args.devices}").strip()
@@ -84,7 +94,7 @@ def main(argv=None):
     import jax.numpy as jnp
     import numpy as np
 
-    from mubot_jax.physics import adjoint, gradients, rollout
+    from mubot_jax.physics import adjoint, gradients, integrate, rollout
     from mubot_jax.physics.adjoint import BatchedAdjoint, CheckpointedReverse, PlainReverse
 
     opts, model, base = swim_case(args)
@@ -122,15 +132,23 @@ def main(argv=None):
         names.insert(0, "forward")
     if n_dev > 1:
         names[1:1] = ["forward, 1 device"] + (["adjoint, 1 device"] if "adjoint" in names else [])
+    if "unrolled" in layouts:  # each gradient variant again, traced with the unrolled step
+        names = [n for n in names if "stage-loop" in layouts or n.startswith("forward")] + \
+                [f"{n} [unrolled]" for n in names if not n.startswith("forward")]
+    library_get_step = adjoint.get_step
     compiled, info = {}, {}
     for name in names:
-        f, a, kw = table[name]()
+        base_name, unrolled = name.removesuffix(" [unrolled]"), name.endswith(" [unrolled]")
+        f, a, kw = table[base_name]()
+        jax.clear_caches()  # a layout's trace is not reused for the other
+        adjoint.get_step = (lambda method, stage_loop=False: integrate.get_step(method)) if unrolled else library_get_step
         t0 = time.perf_counter()
         c = f.lower(*a, **kw).compile()
+        adjoint.get_step = library_get_step
         info[name] = (time.perf_counter() - t0, _mem(c), _rss_mib())
         compiled[name] = (c, a)
         jax.block_until_ready(c(*a))
-        print(f"{name:17s} compiled in {info[name][0]:7.1f} s; peak RSS so far {info[name][2]:.0f} MiB", flush=True)
+        print(f"{name:28s} compiled in {info[name][0]:7.1f} s; peak RSS so far {info[name][2]:.0f} MiB", flush=True)
     best = {name: float("inf") for name in names}
     for _ in range(args.repeats):
         for name in names:
@@ -148,7 +166,7 @@ def main(argv=None):
         ratio = t / t_forward
         temp = f"{mem['temp'] / 2**20:.2f}" if mem else "n/a"
         rows.append((name, t_compile, t, ratio, temp, rss))
-        print(f"{name:17s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
+        print(f"{name:28s} compile {t_compile:7.1f} s  run {1e3 * t:9.2f} ms  ratio {ratio:6.2f}  "
               f"temp {temp} MiB  peak RSS after its compile {rss:.0f} MiB", flush=True)
     print()
     print("| variant | compile (s) | run (ms) | grad/forward | XLA temp (MiB) | peak RSS after compile (MiB) |")

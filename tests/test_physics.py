@@ -374,6 +374,46 @@ def test_rk4_convergence_order():
         assert abs(slope - expected) < 0.4
 
 
+def test_the_stage_loop_rk4_step_is_the_unrolled_step_with_the_vector_field_traced_once():
+    """The gradient programs' RK4 layout (stages 2–4 as a scan over one vector field) takes the
+    unrolled step's operations: bit for bit over a swim when every lane has its own time, to
+    rounding when the time is shared (XLA folds a shared time into the unrolled program
+    differently); and its jaxpr holds one copy of the vector field, not four."""
+    from mubot_jax import xla
+    from mubot_jax.physics.integrate import get_step
+    from mubot_jax.physics.swim import initial_state, vector_field
+
+    model = mj.make_model(NOA, "H", "HM-3")
+    rng = np.random.default_rng(3)
+    b = 16
+    gaits = mj.make_gait(rng.uniform(0, 3, (b, NOA)), rng.uniform(0, 1, (b, NOA)), rng.uniform(0.5, 2.5, b))
+    dt, n = 4e-3, 200
+
+    def swim(stage_loop, per_lane_time):
+        step = get_step("rk4", stage_loop=stage_loop)
+
+        def one(g, t0):
+            f = vector_field(dynamics.step_params(model, g))
+            t0 = t0 if per_lane_time else 0.0
+            return jax.lax.fori_loop(0, n, lambda i, y: step(f, t0 + i * dt, y, dt), initial_state(model, None))
+
+        return np.asarray(jax.tree_util.tree_leaves(xla.jit(jax.vmap(one))(gaits, np.zeros(b))))
+
+    unrolled, looped = swim(False, True), swim(True, True)
+    assert np.all(np.isfinite(unrolled)) and np.max(np.abs(unrolled)) > 1e-3  # it swam
+    assert np.array_equal(unrolled, looped)
+    np.testing.assert_allclose(swim(True, False), swim(False, False), rtol=1e-11, atol=1e-13)
+
+    f = vector_field(dynamics.step_params(model, mj.make_gait([1.0] * NOA, [0.2] * NOA, 2.0)))
+    y = initial_state(model, deformed(model))
+
+    def cosines(stage_loop):
+        jaxpr = jax.make_jaxpr(lambda y: get_step("rk4", stage_loop=stage_loop)(f, 0.1, y, dt))(y)
+        return str(jaxpr).count(" cos ")
+
+    assert cosines(False) == 4 * cosines(True) > 0
+
+
 def test_drag_quadrature_order():
     """Gauss–Legendre drag (4 points, the default ``n_quad``) vs the exact integral (``n_quad = 0``):
     the quadrature converges only algebraically (|w|w is C¹ at the zero crossing), so the exact form

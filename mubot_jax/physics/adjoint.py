@@ -169,9 +169,11 @@ def store_chunking(n: int, dtype, lanes: int) -> tuple[int, int]:
 
 
 def _forward_states(model, gait, y0, n, dt, method, lanes):
-    """States 0..n of the swim as an (n+1, d) array (RK4 steps exactly as the rollout takes them)."""
+    """States 0..n of the swim as an (n+1, d) array: the rollout's RK4 steps, in the stage-loop
+    layout every gradient program uses (the vector field traced once, not per stage: a third less
+    compile time; to rounding the rollout's states, mubot_jax.physics.integrate)."""
     f = vector_field(dynamics.step_params(model, gait))
-    step = get_step(method)
+    step = get_step(method, stage_loop=True)
     m, c = store_chunking(n, y0[0][0].dtype, lanes)
     pad = m * c != n
 
@@ -230,7 +232,7 @@ def _trajectory_bwd(n, dt, method, block, lanes, res, states_bar):
     model, gait, states = res
     d = states.shape[-1]
     nq = d // 2
-    step = get_step(method)
+    step = get_step(method, stage_loop=True)
     k = min(block, n)
     nb = -(-n // k)
     total = nb * k
@@ -337,7 +339,7 @@ def reward_scan(model: Model, gait: Gait, options: SimOptions, state: State | No
         raise ValueError(f"reverse must be BatchedAdjoint(), CheckpointedReverse() or PlainReverse(), got {reverse!r}")
     params = dynamics.step_params(model, gait)
     f = vector_field(params)
-    step = get_step(options.method)
+    step = get_step(options.method, stage_loop=True)
     y0 = initial_state(model, state)
     dt = options.dt
     n = options.n_steps
