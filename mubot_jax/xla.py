@@ -192,7 +192,7 @@ class _BackendJit:
 
     def __init__(self, fun, kwargs, nested="inline"):
         self._kwargs, self._jitted, self._nested, self.traces = kwargs, {}, None, 0
-        self._mode, self._vmapped = nested, {}
+        self._mode, self._vmapped, self._pending_done = nested, {}, False
         if nested == "callback":
             if "static_argnums" in kwargs:
                 raise ValueError("nested='callback' needs its static arguments named (static_argnames)")
@@ -241,8 +241,10 @@ class _BackendJit:
             if self._mode == "callback":
                 return self._staged_callback(args, kwargs)
             return self._get_nested()(*args, **kwargs)
-        if self.traces != traces and _COMPILE_WATCHERS:
-            _notify("done", self.__name__, time.perf_counter() - t0)
+        if self.traces != traces or self._pending_done:
+            self._pending_done = False
+            if _COMPILE_WATCHERS:
+                _notify("done", self.__name__, time.perf_counter() - t0)
         return out
 
     def _staged_callback(self, args, kwargs):
@@ -267,11 +269,23 @@ class _BackendJit:
             a, k = rebuild(values)
             return fun(*a, **k)
 
-        out_shape = jax.eval_shape(call, leaves)
+        # the output shapes from the top-level function's own trace (AOT ``trace`` stages nothing
+        # into the caller): traced once, it serves the host call below and any top-level call of
+        # this shape, where tracing ``call`` here would trace the whole kernel once more
+        abstract = [jax.ShapeDtypeStruct(np.shape(x), jax.numpy.result_type(x)) for x in leaves]
+        a, k = rebuild(abstract)
+        before = self.traces
+        out_shape = self._get().trace(*a, **k).out_info
+        if self.traces != before:  # traced here: the host call below compiles, and says when done
+            self._pending_done = True
         ndims = [np.ndim(x) for x in leaves]
         key = (tree, tuple(sorted(static_args.items())), tuple(sorted(static_kwargs.items())))
 
         def host(*values):
+            # JAX hands a callback its arguments committed to a CPU device; as host arrays they
+            # are the uncommitted arguments of a top-level call, whose compilation this reuses
+            # (committed ones are another sharding: the kernel would compile again)
+            values = [np.asarray(v) for v in values]
             # a user's vmap (vmap_method="broadcast_all") adds the same leading axes to every
             # argument: run them as one batch of the vmapped kernel, then restore the axes
             lead = np.shape(values[0])[:np.ndim(values[0]) - ndims[0]] if values else ()

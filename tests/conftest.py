@@ -28,6 +28,38 @@ if CACHE_DIR.strip().lower() not in ("off", "none", "0", ""):
     # the kernels worth sharing take seconds; below that, writing the entry costs more than it saves
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 1.0)
 
+# The package's kernels compile in the test processes with LLVM's optimisation off (XLA's
+# per-compilation option xla_backend_optimization_level=0): the same optimised HLO (every kernel
+# count, fusion and barrier tests/test_compiled_step.py reads), float64 results that differ from the
+# default build's by rounding only (~1e-14 relative), and about half the backend compile time of
+# the suite's float64 programs (benchmarks/test_suite.py).  The options are part of the compilation
+# cache's key, so nothing compiled here is served to the CLI subprocesses and notebook kernels the
+# tests start: those compile as users run them (float32, the package's own options), and they hold
+# every bit-for-bit comparison with results of the default build.
+# MUBOT_JAX_TEST_BACKEND_OPT=default compiles the test processes as users do as well.
+# A test of a property of the users' build (bit-identity of two programs) compiles with
+# users_compiler_options().
+BACKEND_OPT = os.environ.get("MUBOT_JAX_TEST_BACKEND_OPT", "0").strip().lower()
+if BACKEND_OPT not in ("0", "1", "2", "3", "default"):
+    raise SystemExit(f"MUBOT_JAX_TEST_BACKEND_OPT must be 0-3 or 'default', got {BACKEND_OPT!r}")
+#: what the test processes add to the package's CPU compiler options
+TEST_COMPILER_OPTIONS = {} if BACKEND_OPT == "default" else {"xla_backend_optimization_level": int(BACKEND_OPT)}
+
+from mubot_jax import xla  # noqa: E402  (after the configuration above)
+
+xla.CPU_COMPILER_OPTIONS.update(TEST_COMPILER_OPTIONS)
+
+
+def suite_xla_flags() -> list[str]:
+    """The test processes' own options as ``XLA_FLAGS`` entries, for a subprocess that compiles as
+    they do (one whose results are compared to tolerance, not to the bits of the users' build)."""
+    return [f"--{k}={v}" for k, v in TEST_COMPILER_OPTIONS.items()]
+
+
+def users_compiler_options() -> dict:
+    """The package's compiler options as users' programs get them (without the test processes' own)."""
+    return {k: v for k, v in xla.compiler_options().items() if k not in TEST_COMPILER_OPTIONS}
+
 
 def pytest_sessionfinish(session):
     """The controller (not a worker: they share the folder) removes the cache folder it made."""
@@ -41,10 +73,11 @@ def pytest_sessionfinish(session):
 #: Only the order changes: each file still runs whole on one worker (``--dist loadfile``), and xdist
 #: keeps this order only with ``--no-loadscope-reorder`` (pyproject.toml; its default sorts the
 #: files by their number of tests, which put the long notebook files last).
-LONGEST_FIRST = ("test_transforms.py", "test_gradients.py", "test_efficiency.py", "test_notebooks.py", "test_physics.py",
-                 "test_reliability.py", "test_notebooks_gradient.py", "test_sharding.py", "test_cli.py",
-                 "test_explore.py", "test_distributed.py", "test_codesign.py", "test_optimisers.py", "test_sweep.py", "test_compiled_step.py",
-                 "test_calibration.py", "test_certified.py", "test_compile_once.py", "test_refine.py", "test_merge.py")
+LONGEST_FIRST = ("test_distributed.py", "test_physics.py", "test_reliability.py", "test_transforms.py", "test_efficiency.py",
+                 "test_notebooks.py", "test_notebooks_gradient.py", "test_cli.py", "test_gradients.py", "test_explore.py",
+                 "test_sharding.py", "test_sweep.py", "test_merge.py", "test_compiled_step.py", "test_codesign.py",
+                 "test_calibration.py", "test_optimisers.py", "test_certified.py", "test_compile_once.py", "test_scorecard.py",
+                 "test_experiments.py", "test_figures.py")
 
 
 def pytest_collection_modifyitems(config, items):

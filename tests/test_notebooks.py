@@ -4,7 +4,8 @@ Each notebook is committed with the outputs of the small size (``MUBOT_NOTEBOOK_
 swims, tiny grids and batches), written by ``python tests/notebook_runner.py --write``.  The test
 re-executes it the same way (``tests/notebook_runner.py``: nbclient, a fresh ``python3`` kernel of
 this interpreter, JAX's default float32 rather than the float64 ``conftest.py`` sets for this
-process, matplotlib's inline backend as for a user), fails on any cell error, and fails when the
+process, matplotlib's inline backend as for a user; compiled without XLA's backend optimisation,
+as the test processes are), fails on any cell error, and fails when the
 committed outputs are stale: the code changed since they were made (the digest in the notebook's
 metadata), or a cell now shows other kinds of output (a figure, a table) than the committed one.
 
@@ -17,12 +18,15 @@ compile.  The small size swims NoA 1 where a notebook's NoA is free (its gradien
 
 from __future__ import annotations
 
+import os
+
 import pytest
 
 nbformat = pytest.importorskip("nbformat")
 nbclient = pytest.importorskip("nbclient")
 pytest.importorskip("ipykernel")
 
+from conftest import suite_xla_flags  # noqa: E402
 from notebook_runner import META_KEY, NOTEBOOKS, SIZE, check_kernel, code_digest, execute, output_kinds  # noqa: E402
 
 FORWARD = ("quickstart.ipynb", "ca_cp_sensitivity.ipynb")
@@ -55,6 +59,12 @@ def run_small(name, tmp_path, monkeypatch):
     if why:
         pytest.fail(why)
     monkeypatch.chdir(tmp_path)
+    # the kernel compiles as this test process does (conftest.py: XLA's backend optimisation off,
+    # the same HLO): what is checked here is that every cell runs and shows the kinds of output
+    # committed, which the committed outputs (written at the users' build) do not tie to the bits
+    flags = suite_xla_flags()
+    if flags:
+        monkeypatch.setenv("XLA_FLAGS", " ".join(filter(None, [os.environ.get("XLA_FLAGS", ""), *flags])))
     committed = nbformat.read(NOTEBOOKS / name, as_version=4)
     nb = execute(name, tmp_path)  # raises CellExecutionError on the first failing cell
     assert not [o for c in nb.cells if c.cell_type == "code" for o in c.outputs if o.output_type == "error"]

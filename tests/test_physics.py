@@ -379,7 +379,7 @@ def test_the_stage_loop_rk4_step_is_the_unrolled_step_with_the_vector_field_trac
     unrolled step's operations: bit for bit over a swim when every lane has its own time, to
     rounding when the time is shared (XLA folds a shared time into the unrolled program
     differently); and its jaxpr holds one copy of the vector field, not four."""
-    from mubot_jax import xla
+    from conftest import users_compiler_options
     from mubot_jax.physics.integrate import get_step
     from mubot_jax.physics.swim import initial_state, vector_field
 
@@ -397,7 +397,10 @@ def test_the_stage_loop_rk4_step_is_the_unrolled_step_with_the_vector_field_trac
             t0 = t0 if per_lane_time else 0.0
             return jax.lax.fori_loop(0, n, lambda i, y: step(f, t0 + i * dt, y, dt), initial_state(model, None))
 
-        return np.asarray(jax.tree_util.tree_leaves(xla.jit(jax.vmap(one))(gaits, np.zeros(b))))
+        # bit-identity is a property of the users' build (LLVM's optimisations contract both
+        # layouts' multiply-adds alike; unoptimised, they differ by rounding): compiled as theirs
+        jitted = jax.jit(jax.vmap(one), compiler_options=users_compiler_options() or None)
+        return np.asarray(jax.tree_util.tree_leaves(jitted(gaits, np.zeros(b))))
 
     unrolled, looped = swim(False, True), swim(True, True)
     assert np.all(np.isfinite(unrolled)) and np.max(np.abs(unrolled)) > 1e-3  # it swam

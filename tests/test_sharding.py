@@ -25,6 +25,7 @@ import numpy as np
 
 import mubot_jax as mj
 from mubot_jax.physics import gradients
+from conftest import suite_xla_flags
 from test_transforms import MODEL, OPTS  # the model and swim CODE uses: that file compiled their gradient
 
 CODE = r"""
@@ -90,7 +91,9 @@ print("RESULT " + json.dumps(out))
 
 def test_sharded_batch_equals_unsharded_on_two_host_devices():
     env = {k: v for k, v in os.environ.items() if k not in ("XLA_FLAGS", "JAX_PLATFORMS", "JAX_ENABLE_X64")}
-    env.update(XLA_FLAGS="--xla_force_host_platform_device_count=2", JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
+    # compiled as this process is (conftest.py): every comparison below is to float64 tolerance
+    flags = " ".join(["--xla_force_host_platform_device_count=2", *suite_xla_flags()])
+    env.update(XLA_FLAGS=flags, JAX_PLATFORMS="cpu", JAX_ENABLE_X64="1")
     proc = subprocess.run([sys.executable, "-c", CODE], capture_output=True, text=True, timeout=600, env=env, check=False)
     assert proc.returncode == 0, proc.stderr[-4000:]
     line = [ln for ln in proc.stdout.splitlines() if ln.startswith("RESULT ")][-1]

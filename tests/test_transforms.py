@@ -8,12 +8,14 @@ one-swimmer gradient below reuses one compilation of the batched gradient kernel
 
 from __future__ import annotations
 
+import contextlib
 import inspect
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+from jax import monitoring
 
 import mubot_jax as mj
 from mubot_jax import xla
@@ -34,6 +36,24 @@ def _reward_of_amplitude(e):
 
 def _close(a, b, rtol=1e-9, atol=1e-15):
     np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=rtol, atol=atol)
+
+
+@contextlib.contextmanager
+def _package_lowerings():
+    """The names of the package's kernels lowered in the block (a compile, or a load from the
+    compilation cache, starts with one)."""
+    seen = []
+
+    def listener(event, duration, **kw):
+        name = kw.get("fun_name") or ""
+        if event.endswith("jaxpr_to_mlir_module_duration") and name.endswith("_kernel)"):
+            seen.append(name)
+
+    monitoring.register_event_duration_secs_listener(listener)
+    try:
+        yield seen
+    finally:
+        monitoring.unregister_event_duration_listener(listener)
 
 
 @pytest.fixture(scope="module")
@@ -102,7 +122,11 @@ def test_a_plain_jax_jit_stages_the_packages_compiled_kernel_not_the_rollout(ref
         t0 = time.perf_counter()
         lowered.compile()
         assert time.perf_counter() - t0 < 5.0, "the user's program compiles the rollout itself"
-    v, g = jax.jit(jax.value_and_grad(_reward_of_amplitude))(GAIT.amplitude)
+    # the gradient kernel the top-level call compiled (the fixture) serves the user's jit as it is:
+    # not lowered again (a callback's arguments arrive committed to a device, another sharding)
+    with _package_lowerings() as lowered_again:
+        v, g = jax.jit(jax.value_and_grad(_reward_of_amplitude))(GAIT.amplitude)
+    assert lowered_again == [], lowered_again
     _close(v, value, rtol=1e-12)
     _close(g, grad_gait.amplitude)
     # the forward kernel inside the user's jit is the top-level one: no further trace of it
