@@ -33,12 +33,13 @@ if CACHE_DIR.strip().lower() not in ("off", "none", "0", ""):
 # count, fusion and barrier tests/test_compiled_step.py reads), float64 results that differ from the
 # default build's by rounding only (~1e-14 relative), and about half the backend compile time of
 # the suite's float64 programs (benchmarks/test_suite.py).  The options are part of the compilation
-# cache's key, so nothing compiled here is served to the CLI subprocesses and notebook kernels the
-# tests start: those compile as users run them (float32, the package's own options), and they hold
-# every bit-for-bit comparison with results of the default build.
-# MUBOT_JAX_TEST_BACKEND_OPT=default compiles the test processes as users do as well.
-# A test of a property of the users' build (bit-identity of two programs) compiles with
-# users_compiler_options().
+# cache's key, so nothing compiled here is served to the CLI subprocesses the tests start: those
+# compile as users run them (float32, the package's own options), and they hold every bit-for-bit
+# comparison with results of the default build.  Subprocesses checked to a tolerance only (the
+# notebook kernels, the two-device sharding check) take the same option through XLA_FLAGS
+# (suite_xla_flags); a test of a property of the users' build (bit-identity of two programs)
+# compiles with users_compiler_options().  MUBOT_JAX_TEST_BACKEND_OPT=default compiles every test
+# process as users do.
 BACKEND_OPT = os.environ.get("MUBOT_JAX_TEST_BACKEND_OPT", "0").strip().lower()
 if BACKEND_OPT not in ("0", "1", "2", "3", "default"):
     raise SystemExit(f"MUBOT_JAX_TEST_BACKEND_OPT must be 0-3 or 'default', got {BACKEND_OPT!r}")
