@@ -140,7 +140,8 @@ def main(argv=None):
     for name in names:
         base_name, unrolled = name.removesuffix(" [unrolled]"), name.endswith(" [unrolled]")
         f, a, kw = table[base_name]()
-        jax.clear_caches()  # a layout's trace is not reused for the other
+        if len(layouts) > 1:
+            jax.clear_caches()  # a layout's trace is not reused for the other
         adjoint.get_step = (lambda method, stage_loop=False: integrate.get_step(method)) if unrolled else library_get_step
         t0 = time.perf_counter()
         c = f.lower(*a, **kw).compile()
