@@ -52,6 +52,8 @@ from pathlib import Path
 import jax
 import numpy as np
 
+from . import trace_cache
+
 CPU_COMPILER_OPTIONS = {
     "xla_cpu_use_fusion_emitters": False,
     "xla_disable_hlo_passes": "cse_barrier_expander",
@@ -161,10 +163,14 @@ def enable_compilation_cache(path=None) -> Path | None:
 
     This sets JAX's global configuration, so the library never calls it on import: the CLI calls it
     for its own process, and a notebook or script opts in with one call.  A rollout kernel that
-    took 12 s to compile then loads in well under a second in the next process.
+    took 12 s to compile then loads in well under a second in the next process.  It also turns on
+    the package's trace cache in the folder's ``traces`` subfolder (:mod:`mubot_jax.trace_cache`):
+    the next process does not trace the kernels either.  (A program that patches the package's
+    functions at run time should not: its patched traces would be kept under the package's name.)
     """
     choice = path if path is not None else os.environ.get(CACHE_ENV)
     if choice is not None and str(choice).strip().lower() in ("off", "none", "0", ""):
+        trace_cache.enable(None)
         return None
     folder = Path(choice).expanduser() if choice is not None else default_cache_dir()
     try:
@@ -175,7 +181,14 @@ def enable_compilation_cache(path=None) -> Path | None:
     # every kernel here takes seconds to compile; cache them all (JAX's default threshold is 1 s)
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
+    # and keep the kernels' traces beside it, so a warm process neither traces nor compiles them
+    off = os.environ.get(trace_cache.SWITCH_ENV, "").strip().lower() in ("off", "none", "0")
+    trace_cache.enable(None if off else folder / trace_cache.SUBFOLDER)
     return folder
+
+
+#: :meth:`_BackendJit._cached_call`'s answer when the trace cache does not serve a call
+_UNCACHED = object()
 
 
 class _BackendJit:
@@ -193,6 +206,11 @@ class _BackendJit:
     def __init__(self, fun, kwargs, nested="inline"):
         self._kwargs, self._jitted, self._nested, self.traces = kwargs, {}, None, 0
         self._mode, self._vmapped, self._pending_done = nested, {}, False
+        # the trace cache's view of the function: its signature (None: its traces are not kept) and
+        # the prepared runner of each call signature of this process (False: not kept for it)
+        self._cache_signature, self._runners = trace_cache.cacheable(fun, kwargs), {}
+        names = kwargs.get("static_argnames", ())
+        self._static_argnames = frozenset((names,) if isinstance(names, str) else names)
         if nested == "callback":
             if "static_argnums" in kwargs:
                 raise ValueError("nested='callback' needs its static arguments named (static_argnames)")
@@ -220,6 +238,65 @@ class _BackendJit:
             self._jitted[backend] = jax.jit(self._fun, compiler_options=options or None, **kwargs)
         return self._jitted[backend]
 
+    def _options(self, backend):
+        options = compiler_options(backend)
+        options.update(self._kwargs.get("compiler_options") or {})
+        return options
+
+    def _cached_call(self, args, kwargs):
+        """The call through the trace cache, or :data:`_UNCACHED` when it cannot serve it (the call
+        is staged into a caller's program, its signature cannot be named, the program cannot be
+        serialised)."""
+        try:
+            static, names, leaves, treedef, key = trace_cache.split(
+                self._cache_signature, self._static_argnames, args, kwargs)
+        except (trace_cache.Staged, TypeError):
+            return _UNCACHED
+        entry, fresh, t0 = self._runners.get(key), False, time.perf_counter()
+        if entry is None:
+            entry, fresh = self._prepare(static, names, leaves, treedef, key), True
+            self._runners[key] = entry
+        if entry is False:
+            return _UNCACHED
+        runner, out_tree = entry
+        try:
+            out = runner(*leaves)
+        except ValueError as exc:  # constants only, but staged into a caller's jit: as before
+            if "compiler_options" in str(exc):
+                self._runners[key] = False
+                return _UNCACHED
+            raise
+        if fresh and _COMPILE_WATCHERS:
+            _notify("done", self.__name__, time.perf_counter() - t0)
+        if not any(place is not None and place[1] for *_, place in key[3]):
+            # a deserialised program's results are committed to its device, where a traced one's
+            # are not when no argument was: placed as those, they mix with arrays on other devices
+            out = [jax.device_put(np.asarray(y)) if y.committed and len(y.sharding.device_set) == 1 else y
+                   for y in out]
+        return jax.tree_util.tree_unflatten(out_tree, out)
+
+    def _prepare(self, static, names, leaves, treedef, key):
+        """``(runner, out_treedef)`` of one call signature: the program kept in the trace cache, or
+        traced, lowered and kept now; False when it cannot be kept."""
+        options = self._options(jax.default_backend())
+        key_text = trace_cache.file_key(self.__wrapped__, options, key)
+        if key_text is None:
+            return False
+        kept = trace_cache.load(key_text)
+        if kept is not None:
+            self.traces += 1  # a program prepared, as a trace is (compile-once checks count them)
+            _notify("start", self.__name__)
+        else:
+            before = self.traces
+            try:
+                kept = trace_cache.export(self._fun, static, names, leaves, treedef)
+            except Exception:  # noqa: BLE001 - a program jax.export does not serialise: traced as before
+                self.traces = before
+                return False
+            trace_cache.save(key_text, *kept)
+        exported, out_tree = kept
+        return jax.jit(exported.call, compiler_options=options or None), out_tree
+
     def _get_nested(self):
         if self._nested is None:
             kwargs = dict(self._kwargs)
@@ -232,6 +309,13 @@ class _BackendJit:
         # no public query (a tracer among the arguments is not it: under a top-level vmap the
         # options still apply, and inside a user's jit the arguments may all be constants).  So
         # ask JAX: it refuses the options at once, before anything is staged, if this is nested.
+        # (one process only: the processes of a multi-process run must run one program, and one
+        # of them could trace what another loads)
+        if (self._cache_signature is not None and trace_cache.folder() is not None
+                and jax.default_backend() == "cpu" and jax.process_count() == 1):
+            out = self._cached_call(args, kwargs)
+            if out is not _UNCACHED:
+                return out
         traces, t0 = self.traces, time.perf_counter()
         try:
             out = self._get()(*args, **kwargs)

@@ -50,6 +50,15 @@ from mubot_jax import xla  # noqa: E402  (after the configuration above)
 
 xla.CPU_COMPILER_OPTIONS.update(TEST_COMPILER_OPTIONS)
 
+from mubot_jax import trace_cache  # noqa: E402
+
+#: The test processes keep the trace cache off whatever turns the compile cache on (``cli.main``
+#: called in a test turns both on): tests patch package functions, and a patched trace must never
+#: be kept under the package's name.  The CLI subprocesses and notebook kernels the tests start keep
+#: theirs in the run's cache folder; tests/test_trace_cache.py turns it on in folders of its own.
+enable_trace_cache = trace_cache.enable
+trace_cache.enable = lambda folder: enable_trace_cache(None)
+
 
 def suite_xla_flags() -> list[str]:
     """The test processes' own options as ``XLA_FLAGS`` entries, for a subprocess that compiles as

@@ -1,5 +1,5 @@
 """The package is layered (docs/architecture.md): cli → commands → campaign → presentation → study →
-optimise → physics → xla, distributed → the ground floor (defaults, checks, io, provenance, trajectory_file).
+optimise → physics → xla, trace_cache, distributed → the ground floor (defaults, checks, io, provenance, trajectory_file).
 Every import of a package module must point to the same layer or one below it, the module graph
 must have no cycle, EPHE must not know the simulator, and no module may use another module's
 private names.  Checked on the source (imports inside functions included)."""
@@ -13,7 +13,7 @@ import pytest
 
 ROOT = Path(__file__).resolve().parents[1] / "mubot_jax"
 #: the floors, bottom to top; the ground floor's modules (no JAX) may import each other
-LAYERS = [("defaults", "checks", "io", "provenance", "trajectory_file"), ("xla", "distributed"), ("physics",), ("optimise",), ("study",),
+LAYERS = [("defaults", "checks", "io", "provenance", "trajectory_file"), ("xla", "trace_cache", "distributed"), ("physics",), ("optimise",), ("study",),
           ("presentation",), ("campaign",), ("commands",), ("cli",)]
 
 
