@@ -25,11 +25,13 @@ turns it on in its ``traces`` subfolder, so the CLI and notebooks that opt in to
 both (``MUBOT_JAX_TRACE_CACHE=off`` keeps it off).  CPU only, one process only: on other backends
 and in a multi-process run every call is traced (the processes of one run must run one program,
 and one of them could trace what another loads).  An entry that cannot be read (damaged, another format, written by another version) is
-traced again and rewritten.
+traced again and rewritten.  Entries of other sources (an earlier version, an edit since) are
+removed once unused for :data:`STALE_DAYS` days, when a process first keeps an entry.
 """
 
 from __future__ import annotations
 
+import contextlib
 import hashlib
 import inspect
 import os
@@ -157,8 +159,32 @@ def file_key(fun, options: dict, memory_key) -> str | None:
     })
 
 
+#: entries of other sources (an earlier version, an edit since) older than this are removed when
+#: a process first keeps one: each edit of the package starts a new set, which would otherwise pile up
+STALE_DAYS = 7
+_pruned: list = []
+
+
 def _path(key_text: str) -> Path:
-    return _folder[0] / f"{hashlib.sha256(key_text.encode()).hexdigest()}.trace"
+    # the source's digest first, so that the entries of other sources are known by their names
+    return _folder[0] / f"{source_digest()[:16]}-{hashlib.sha256(key_text.encode()).hexdigest()}.trace"
+
+
+def prune(folder: Path, now: float | None = None) -> list[Path]:
+    """Remove the entries of other sources than this one, and half-written temporary files, unused
+    for :data:`STALE_DAYS` (an entry's time is its last write or load); returns what was removed."""
+    import time
+
+    cutoff = (time.time() if now is None else now) - STALE_DAYS * 86400
+    mine, removed = source_digest()[:16], []
+    for path in [*folder.glob("*.trace"), *folder.glob(".*.tmp")]:
+        try:
+            if not path.name.startswith(mine) and path.stat().st_mtime < cutoff:
+                path.unlink()
+                removed.append(path)
+        except OSError:  # another process removed it, or it cannot be: left
+            pass
+    return removed
 
 
 def load(key_text: str):
@@ -168,7 +194,10 @@ def load(key_text: str):
         entry = pickle.loads(path.read_bytes())
         if not (isinstance(entry, dict) and entry.get("format") == FORMAT and entry.get("key") == key_text):
             return None
-        return jax.export.deserialize(entry["exported"]), entry["out_tree"]
+        kept = jax.export.deserialize(entry["exported"]), entry["out_tree"]
+        with contextlib.suppress(OSError):  # in use: not stale (prune)
+            os.utime(path)
+        return kept
     except FileNotFoundError:
         return None
     except Exception:  # noqa: BLE001 - damaged, truncated, another version's: traced again, rewritten
@@ -191,6 +220,10 @@ def save(key_text: str, exported, out_treedef) -> None:
     except Exception:  # noqa: BLE001 - no serialiser (flatbuffers), a full disk: not kept
         if tmp is not None:
             Path(tmp).unlink(missing_ok=True)
+        return
+    if path.parent not in _pruned:  # once per folder and process
+        _pruned.append(path.parent)
+        prune(path.parent)
 
 
 def export(fun, static: dict, names: tuple, leaves, treedef):

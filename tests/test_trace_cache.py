@@ -103,6 +103,28 @@ def test_a_damaged_entry_is_traced_again_and_rewritten(cache):
     start._runners.clear()
 
 
+def test_entries_of_other_sources_are_removed_once_stale(cache):
+    import os
+    import time
+
+    now = time.time()
+    old_other = cache / ("0" * 16 + "-old.trace")
+    new_other = cache / ("0" * 16 + "-new.trace")
+    old_tmp = cache / ".half-written.tmp"
+    for path in (old_other, new_other, old_tmp):
+        path.write_bytes(b"x")
+    stale = now - (trace_cache.STALE_DAYS + 1) * 86400
+    os.utime(old_other, (stale, stale))
+    os.utime(old_tmp, (stale, stale))
+    ephe.batch_init._runners.clear()
+    trace_cache._pruned.clear()  # a new process: it prunes when it first keeps an entry
+    ephe.batch_init(_keys(2), ephe.EPHEConfig(noa=1))
+    names = sorted(p.name for p in cache.iterdir())
+    assert old_other.name not in names and old_tmp.name not in names  # stale, another source: gone
+    assert new_other.name in names  # another source, recent (another version in use): kept
+    assert any(n.startswith(trace_cache.source_digest()[:16]) for n in names)  # this source's: kept
+    ephe.batch_init._runners.clear()
+
 def test_functions_and_calls_it_cannot_name_are_traced_as_before(cache):
     scale = 3.0
     closure = xla.jit(lambda x: x * scale)  # a closure: its value is not in any signature
