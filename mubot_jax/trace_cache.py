@@ -12,7 +12,7 @@ Finding 7; ``python benchmarks/trace_cache.py``).
 What is kept, per signature: the program as :mod:`jax.export` serialises it (StableHLO) and the
 tree structure of its output.  A signature is everything the trace depends on: the function (its
 module and name), its static arguments, the structure, shapes, dtypes and shardings of the others,
-the package's source (every ``.py`` file of ``mubot_jax``), the JAX and jaxlib versions, JAX's
+the package's source (every ``.py`` file of ``mubot_jax``), the JAX, jaxlib and numpy versions, JAX's
 configuration and the devices.  A later call of that signature deserialises the program and runs
 ``jax.jit(exported.call)`` with the package's compiler options: the same program, so the same bits
 (``tests/test_trace_cache.py``).
@@ -24,8 +24,8 @@ cache is off until :func:`enable` names a folder; :func:`mubot_jax.xla.enable_co
 turns it on in its ``traces`` subfolder, so the CLI and notebooks that opt in to one cache get
 both (``MUBOT_JAX_TRACE_CACHE=off`` keeps it off).  CPU only, one process only: on other backends
 and in a multi-process run every call is traced (the processes of one run must run one program,
-and one of them could trace what another loads).  An entry that cannot be read (damaged, another format, written by another version) is
-traced again and rewritten.  Entries of other sources (an earlier version, an edit since) are
+and one of them could trace what another loads).  An entry that cannot be read (damaged, another
+format, written by another version) is traced again and rewritten.  Entries of other sources (an earlier version, an edit since) are
 removed once unused for :data:`STALE_DAYS` days, when a process first keeps an entry.
 """
 
@@ -38,9 +38,11 @@ import os
 import pickle
 import re
 import tempfile
+import time
 from pathlib import Path
 
 import jax
+import jaxlib
 import numpy as np
 
 #: bump when the layout of an entry changes
@@ -118,9 +120,9 @@ def _placement_text(place) -> str:
 
 
 def split(signature: inspect.Signature, static_names, args, kwargs):
-    """``(static, names, leaves, treedef, memory key)`` of a call: the static arguments by name,
-    the other arguments' names, their leaves and tree structure, and a hashable key of the
-    signature for this process.  :class:`Staged` when an argument is a tracer; ``TypeError`` when
+    """``(static, names, leaves, treedef, memory key, committed)`` of a call: the static arguments
+    by name, the other arguments' names, their leaves and tree structure, a hashable key of the
+    signature for this process, and whether any argument is committed to a device.  :class:`Staged` when an argument is a tracer; ``TypeError`` when
     the arguments do not bind or a static one is unhashable."""
     bound = signature.bind(*args, **kwargs)
     bound.apply_defaults()
@@ -137,7 +139,7 @@ def split(signature: inspect.Signature, static_names, args, kwargs):
     # own cache does; the file key names it in full
     key = (tuple(sorted(static.items())), names, treedef, tuple(avals), repr(tuple(jax.config.values.values())))
     hash(key)
-    return static, names, leaves, treedef, key
+    return static, names, leaves, treedef, key, any(place is not None and place[1] for *_, place in avals)
 
 
 def file_key(fun, options: dict, memory_key) -> str | None:
@@ -149,8 +151,6 @@ def file_key(fun, options: dict, memory_key) -> str | None:
     described = repr((static, names, str(treedef)))
     if _ADDRESS.search(described):
         return None
-    import jaxlib
-
     return repr({
         "format": FORMAT, "function": f"{fun.__module__}.{fun.__qualname__}", "call": described,
         "avals": avals_text, "options": sorted(options.items()), "source": source_digest(),
@@ -170,12 +170,10 @@ def _path(key_text: str) -> Path:
     return _folder[0] / f"{source_digest()[:16]}-{hashlib.sha256(key_text.encode()).hexdigest()}.trace"
 
 
-def prune(folder: Path, now: float | None = None) -> list[Path]:
+def prune(folder: Path) -> list[Path]:
     """Remove the entries of other sources than this one, and half-written temporary files, unused
     for :data:`STALE_DAYS` (an entry's time is its last write or load); returns what was removed."""
-    import time
-
-    cutoff = (time.time() if now is None else now) - STALE_DAYS * 86400
+    cutoff = time.time() - STALE_DAYS * 86400
     mine, removed = source_digest()[:16], []
     for path in [*folder.glob("*.trace"), *folder.glob(".*.tmp")]:
         try:

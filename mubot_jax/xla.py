@@ -157,6 +157,10 @@ def default_cache_dir() -> Path:
     return base / "mubot-jax" / "xla"
 
 
+def _is_off(choice) -> bool:
+    return str(choice).strip().lower() in ("off", "none", "0", "")
+
+
 def enable_compilation_cache(path=None) -> Path | None:
     """Turn on JAX's persistent compilation cache in ``path`` (default: ``$MUBOT_JAX_CACHE_DIR``,
     else :func:`default_cache_dir`; ``"off"`` turns it off).  Returns the folder, or None when off.
@@ -169,7 +173,7 @@ def enable_compilation_cache(path=None) -> Path | None:
     functions at run time should not: its patched traces would be kept under the package's name.)
     """
     choice = path if path is not None else os.environ.get(CACHE_ENV)
-    if choice is not None and str(choice).strip().lower() in ("off", "none", "0", ""):
+    if choice is not None and _is_off(choice):
         trace_cache.enable(None)
         return None
     folder = Path(choice).expanduser() if choice is not None else default_cache_dir()
@@ -182,8 +186,8 @@ def enable_compilation_cache(path=None) -> Path | None:
     jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.0)
     jax.config.update("jax_persistent_cache_min_entry_size_bytes", 0)
     # and keep the kernels' traces beside it, so a warm process neither traces nor compiles them
-    off = os.environ.get(trace_cache.SWITCH_ENV, "").strip().lower() in ("off", "none", "0")
-    trace_cache.enable(None if off else folder / trace_cache.SUBFOLDER)
+    switch = os.environ.get(trace_cache.SWITCH_ENV)
+    trace_cache.enable(None if switch is not None and _is_off(switch) else folder / trace_cache.SUBFOLDER)
     return folder
 
 
@@ -210,13 +214,11 @@ class _BackendJit:
         # the prepared runner of each call signature of this process (False: not kept for it)
         self._cache_signature, self._runners = trace_cache.cacheable(fun, kwargs), {}
         names = kwargs.get("static_argnames", ())
-        self._static_argnames = frozenset((names,) if isinstance(names, str) else names)
+        self._static_names = frozenset((names,) if isinstance(names, str) else names)
         if nested == "callback":
             if "static_argnums" in kwargs:
                 raise ValueError("nested='callback' needs its static arguments named (static_argnames)")
             self._signature = inspect.signature(fun)
-            names = kwargs.get("static_argnames", ())
-            self._static_names = frozenset((names,) if isinstance(names, str) else names)
             if self._static_names - set(self._signature.parameters):
                 raise ValueError(f"static_argnames {sorted(self._static_names)} are not all parameters of {fun}")
 
@@ -232,13 +234,13 @@ class _BackendJit:
     def _get(self):
         backend = jax.default_backend()
         if backend not in self._jitted:
-            kwargs = dict(self._kwargs)
-            options = compiler_options(backend)
-            options.update(kwargs.pop("compiler_options", None) or {})
+            kwargs = {k: v for k, v in self._kwargs.items() if k != "compiler_options"}
+            options = self._options(backend)
             self._jitted[backend] = jax.jit(self._fun, compiler_options=options or None, **kwargs)
         return self._jitted[backend]
 
     def _options(self, backend):
+        """The options this function compiles with on ``backend``: the package's and its own."""
         options = compiler_options(backend)
         options.update(self._kwargs.get("compiler_options") or {})
         return options
@@ -248,8 +250,8 @@ class _BackendJit:
         is staged into a caller's program, its signature cannot be named, the program cannot be
         serialised)."""
         try:
-            static, names, leaves, treedef, key = trace_cache.split(
-                self._cache_signature, self._static_argnames, args, kwargs)
+            static, names, leaves, treedef, key, committed = trace_cache.split(
+                self._cache_signature, self._static_names, args, kwargs)
         except (trace_cache.Staged, TypeError):
             return _UNCACHED
         entry, fresh, t0 = self._runners.get(key), False, time.perf_counter()
@@ -268,7 +270,7 @@ class _BackendJit:
             raise
         if fresh and _COMPILE_WATCHERS:
             _notify("done", self.__name__, time.perf_counter() - t0)
-        if not any(place is not None and place[1] for *_, place in key[3]):
+        if not committed:
             # a deserialised program's results are committed to its device, where a traced one's
             # are not when no argument was: placed as those, they mix with arrays on other devices
             out = [jax.device_put(np.asarray(y)) if y.committed and len(y.sharding.device_set) == 1 else y
