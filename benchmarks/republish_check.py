@@ -4,6 +4,7 @@
     python benchmarks/republish_check.py OLD_REV --new NEW_REV    # two commits
     python benchmarks/republish_check.py OLD_REV --json results/republish.json
     python benchmarks/republish_check.py OLD_REV --gaits 8 --sweep-args="--quick"   # a smoke run
+    python benchmarks/republish_check.py --from-folders OLD0 OLD1 NEW [NEW ...]  # the study check of finished sweeps
 
 Bit-identical float32 results are not asked of a change; physical and statistical equivalence are
 (docs/reproduction.md, "Republishing numbers").  Two checks, old code against new:
@@ -26,6 +27,12 @@ archive``; the working tree is used as it is), float32 as users run it.  The swe
 tree, so an edit starts a new check): rerunning the command after an interruption continues them,
 as ``mubot-jax sweep`` does, and a finished sweep is not rerun.  Paste the printed
 report into the commit message and ``CHANGELOG.md``.
+
+``--from-folders`` runs nothing: it gives the study check of sweeps already finished — the old
+code at seeds 0 and 1, then the new code's seed-0 folder(s).  A case that no new folder holds
+counts as unchanged (its old seed-0 speed), for a change that leaves some cases alone, e.g. one
+that alters only the HM-2–4 cases (``mubot-jax sweep --hm 2,3,4 …``); the scorecard is compared
+only when a single new folder holds every case.
 """
 
 from __future__ import annotations
@@ -214,6 +221,13 @@ def _sweep(tree: Path, seed: int, folder: Path, args: list[str], label: str) -> 
 # ---- the command --------------------------------------------------------------------------------
 
 
+def _study_table(study: dict) -> list[str]:
+    """The study verdict's medians and 90th percentiles as a table, in cm/s to results.csv's resolution."""
+    return ["| | median | 90th percentile |", "|---|---|---|",
+            f"| old seed 0 vs old seed 1 (EPHE's spread) | {study['spread_median']:.5f} | {study['spread_p90']:.5f} |",
+            f"| new seed 0 vs old seed 0 (the change) | {study['change_median']:.5f} | {study['change_p90']:.5f} |"]
+
+
 def _report(physics: list[dict], study: dict, changes: list[str], old: str, new: str, sweep_args: list[str],
             n_gaits: int) -> str:
     lines = [f"republish check: {new} against {old}", banner(), "",
@@ -225,10 +239,7 @@ def _report(physics: list[dict], study: dict, changes: list[str], old: str, new:
                      f"{r['bound']:.2e} | {r['lost_finite']} | {'yes' if r['ok'] else 'NO'} |")
     args = " ".join(sweep_args) or "(the default sweep)"
     lines += ["", f"study (sweep {args}, {study['cases']} cases; |Δ best speed| in cm/s):", "",
-              "| | median | 90th percentile |", "|---|---|---|",
-              f"| old seed 0 vs old seed 1 (EPHE's spread) | {study['spread_median']:.3f} | {study['spread_p90']:.3f} |",
-              f"| new seed 0 vs old seed 0 (the change) | {study['change_median']:.3f} | {study['change_p90']:.3f} |",
-              "", "scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
+              *_study_table(study), "", "scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
               *(f"  {c}" for c in changes), ""]
     ok_physics = all(r["ok"] for r in physics)
     lines.append(f"physics {'PASS' if ok_physics else 'FAIL'} · study {'PASS' if study['ok'] else 'FAIL'} · "
@@ -236,10 +247,46 @@ def _report(physics: list[dict], study: dict, changes: list[str], old: str, new:
     return "\n".join(lines)
 
 
+def _finished_speeds(folder: Path) -> dict:
+    if not (folder / "finished.json").is_file() or not (folder / "results.csv").is_file():
+        raise SystemExit(f"republish_check: {folder} is not a finished sweep folder (no finished.json or results.csv)")
+    return best_speeds(folder / "results.csv")
+
+
+def _study_from_folders(old0: Path, old1: Path, new: list[Path], json_out: Path | None) -> int:
+    """The study check of finished sweeps (``--from-folders``); cases no new folder holds are unchanged."""
+    s0, s1 = _finished_speeds(old0), _finished_speeds(old1)
+    changed: dict = {}
+    for folder in new:
+        changed.update(_finished_speeds(folder))
+    extra = sorted(set(changed) - set(s0))
+    if extra:
+        raise SystemExit(f"republish_check: the new folders hold cases the old seed-0 sweep lacks: {', '.join(extra)}")
+    study = study_verdict(s0, s1, {c: changed.get(c, v) for c, v in s0.items()})
+    lines = [f"study check from folders: old {old0}, {old1}; new {', '.join(map(str, new))}",
+             f"({len(changed)} of {study['cases']} cases from the new folders, the rest unchanged; |Δ best speed| in cm/s)",
+             "", *_study_table(study), ""]
+    changes = None
+    if len(new) == 1 and len(changed) == study["cases"]:
+        changes = scorecard_changes(*(json.loads((f / "scorecard.json").read_text()) for f in (old0, new[0])))
+        lines += ["scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
+                  *(f"  {c}" for c in changes)]
+    else:
+        lines.append("scorecard: not compared (the new folders do not hold every case in one sweep)")
+    lines.append(f"study {'PASS' if study['ok'] else 'FAIL'}")
+    print("\n".join(lines))
+    if json_out:
+        json_out.parent.mkdir(parents=True, exist_ok=True)
+        json_out.write_text(json.dumps({"study": study, "scorecard_changes": changes}, indent=1))
+    return 0 if study["ok"] else 1
+
+
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0],
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("old", help="the revision whose numbers are published (e.g. HEAD, main, a commit)")
+    ap.add_argument("old", nargs="?", help="the revision whose numbers are published (e.g. HEAD, main, a commit)")
+    ap.add_argument("--from-folders", nargs="+", type=Path, metavar="FOLDER", default=None,
+                    help="the study check only, of finished sweep folders: OLD0 OLD1 NEW [NEW ...] (module doc)")
     ap.add_argument("--new", default=None, help="the revision to check (default: the working tree)")
     ap.add_argument("--gaits", type=int, default=64, help="random gaits per NoA × HM group (default 64)")
     ap.add_argument("--sweep-args", default="", help="flags of both sides' sweeps, e.g. \"--noa 2 --hm 3,4\" "
@@ -248,6 +295,12 @@ def main(argv=None) -> int:
                     "(default results/republish/OLD-vs-NEW; rerunning continues it)")
     ap.add_argument("--json", type=Path, default=None, help="also write the verdicts here")
     args = ap.parse_args(argv)
+    if args.from_folders is not None:
+        if args.old is not None or len(args.from_folders) < 3:
+            ap.error("--from-folders takes OLD0 OLD1 NEW [NEW ...] and no revision")
+        return _study_from_folders(*args.from_folders[:2], args.from_folders[2:], args.json)
+    if args.old is None:
+        ap.error("give the revision whose numbers are published (OLD_REV), or --from-folders")
     if args.gaits < 2:
         ap.error(f"--gaits must be at least 2, got {args.gaits}")
     sweep_args = shlex.split(args.sweep_args)

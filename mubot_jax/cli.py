@@ -62,7 +62,7 @@ class _CompileNotices:
     #: what a cold compile of a kernel takes, where it is long enough to plan around (measured on
     #: 2-core VMs, NoA 2-6, 6-s swims: docs/gradients.md, docs/codesign.md)
     EXPECTED = {"batched_gradient_kernel": "typically 1–4 min on two CPU cores",
-                "forward_gait_gradient_kernel": "typically about 1 min on two CPU cores"}
+                "forward_gait_gradient_kernel": "typically 5–20 s on two CPU cores"}
 
     def __init__(self, stream):
         self.stream, self.hits, self._timer, self._announced, self._hits0 = stream, 0, None, False, 0

@@ -389,7 +389,7 @@ def test_a_gradient_compile_is_announced_with_what_it_usually_takes():
     assert all(is_compile_notice(ln) for ln in lines) and len(lines) == 4
     notices("start", "forward_gait_gradient_kernel", 0.0)
     assert stream.getvalue().splitlines()[-1].startswith(
-        "compiling the refinement's gradient… (typically about 1 min on two CPU cores;")
+        "compiling the refinement's gradient… (typically 5–20 s on two CPU cores;")
 
 
 def test_compile_notices_go_above_a_progress_bar_not_into_it(monkeypatch):

@@ -79,6 +79,42 @@ def test_best_speeds_take_each_cases_best_finite_repeat(tmp_path):
     assert best["2/H/HM-1"] == 4.1 and np.isnan(best["4/L/HM-4"])
 
 
+def _sweep_folder(path, speeds: dict):
+    """A finished sweep folder holding only what the study check reads: ``{case: speed}``, one repeat."""
+    path.mkdir()
+    rows = "".join(f"{c.split('/')[0]},{c.split('/')[1]},{c.split('/')[2]},0,{v}\n" for c, v in speeds.items())
+    (path / "results.csv").write_text("noa,stiffness,hm,repeat,speed_cm_s\n" + rows)
+    (path / "finished.json").write_text("{}")
+    (path / "scorecard.json").write_text('{"claims": {"C1": {"parts": [{"part": "level", "grade": "partly"}]}}}')
+    return path
+
+
+def test_the_study_check_from_finished_folders_counts_cases_left_out_as_unchanged(tmp_path, capsys):
+    cases = [f"{n}/H/HM-{h}" for n in (2, 4) for h in (1, 2, 3)]
+    base = {c: 5.0 + i for i, c in enumerate(cases)}
+    old0 = _sweep_folder(tmp_path / "old0", base)
+    old1 = _sweep_folder(tmp_path / "old1", {c: v + (0.01 if i % 2 else 0.0) for i, (c, v) in enumerate(base.items())})
+    # a change of the HM-2 and HM-3 cases only, each moved less than the seeds' spread: passes,
+    # the HM-1 cases taken from old seed 0 (unchanged); no scorecard comparison of partial sweeps
+    part = _sweep_folder(tmp_path / "part", {c: v + 0.001 for c, v in base.items() if not c.endswith("HM-1")})
+    assert rc.main(["--from-folders", str(old0), str(old1), str(part)]) == 0
+    out = capsys.readouterr().out
+    assert "4 of 6 cases from the new folders" in out and "scorecard: not compared" in out and "study PASS" in out
+    # the same change beside a full new sweep that moves every case by more than the spread: fails
+    moved = _sweep_folder(tmp_path / "moved", {c: v + 0.02 for c, v in base.items()})
+    assert rc.main(["--from-folders", str(old0), str(old1), str(moved), "--json", str(tmp_path / "v.json")]) == 1
+    out = capsys.readouterr().out
+    assert "scorecard part grades: unchanged" in out and "study FAIL" in out
+    assert (tmp_path / "v.json").is_file()
+    for argv, words in ((["--from-folders", str(old0), str(old1)], "OLD0 OLD1 NEW"),
+                        (["HEAD", "--from-folders", str(old0), str(old1), str(part)], "no revision"), ([], "OLD_REV")):
+        with pytest.raises(SystemExit) as exc:
+            rc.main(argv)
+        assert exc.value.code == 2 and words in capsys.readouterr().err
+    with pytest.raises(SystemExit, match="not a finished sweep folder"):
+        rc.main(["--from-folders", str(old0), str(old1), str(tmp_path / "missing")])
+
+
 def test_the_command_refuses_bad_input_before_any_work(tmp_path, capsys):
     for argv, words in ((["HEAD", "--sweep-args=--seed 3"], "--seed"), (["HEAD", "--gaits", "1"], "--gaits"),
                         (["no-such-revision-xyz", "--work", str(tmp_path)], "not a revision")):

@@ -577,15 +577,26 @@ def analyse_group(protocol, out, noa, points, *, log=None) -> list:
     gam_mean = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.mean, cfg), scale, noa))  # (S, D)
     gam_best = np.asarray(ephe.scale_amplitudes(ephe.to_gait_vector(states.best_z, cfg), scale, noa))
 
-    def exact_rewards(gammas):
-        # each gait's reward, padded to the update batch size (one compiled shape)
-        pad = np.repeat(gammas, m, axis=0)
-        return np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad)), opts)).reshape(s_count, m)[:, 0]
+    def exact_rewards(*gamma_sets):
+        """Each search's reward at each of ``gamma_sets`` ((S, D) each), in the update's compiled
+        shape (S searches × M lanes, every lane its search's model): a search's M lanes carry up
+        to M of its gaits per call, the rest padded with copies.  Each lane is its own swim in one
+        program, so a gait's lane does not change its bits; two sets cost one call, not two."""
+        rewards = []
+        for start in range(0, len(gamma_sets), m):
+            per = np.stack(gamma_sets[start:start + m], axis=1)  # (S, k, D), k ≤ M
+            pad = np.concatenate([per, np.repeat(per[:, -1:], m - per.shape[1], axis=1)], axis=1)
+            r = np.asarray(batch_rewards(stacked, vector_to_gait(jnp.asarray(pad.reshape(s_count * m, -1))), opts))
+            rewards += list(r.reshape(s_count, m)[:, :per.shape[1]].T)
+        return rewards
 
-    final = exact_rewards(gam_mean)
     refined = refine_group(protocol, out, noa, points, gam_mean, log=log) if protocol.refine else None
-    gam_opt = _gammas(refined) if refined is not None else gam_mean
-    speed_opt = exact_rewards(gam_opt) if refined is not None else final
+    if refined is None:
+        gam_opt, (final,) = gam_mean, exact_rewards(gam_mean)
+        speed_opt = final
+    else:
+        gam_opt = _gammas(refined)
+        final, speed_opt = exact_rewards(gam_mean, gam_opt)
     per_point = []
     for c, point in enumerate(points):
         bl = float(point.model.body_length)
