@@ -228,6 +228,12 @@ def _study_table(study: dict) -> list[str]:
             f"| new seed 0 vs old seed 0 (the change) | {study['change_median']:.5f} | {study['change_p90']:.5f} |"]
 
 
+def _scorecard_lines(changes: list[str]) -> list[str]:
+    """The scorecard comparison: unchanged, or the number of changed part grades and each one."""
+    return ["scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
+            *(f"  {c}" for c in changes)]
+
+
 def _report(physics: list[dict], study: dict, changes: list[str], old: str, new: str, sweep_args: list[str],
             n_gaits: int) -> str:
     lines = [f"republish check: {new} against {old}", banner(), "",
@@ -239,8 +245,7 @@ def _report(physics: list[dict], study: dict, changes: list[str], old: str, new:
                      f"{r['bound']:.2e} | {r['lost_finite']} | {'yes' if r['ok'] else 'NO'} |")
     args = " ".join(sweep_args) or "(the default sweep)"
     lines += ["", f"study (sweep {args}, {study['cases']} cases; |Δ best speed| in cm/s):", "",
-              *_study_table(study), "", "scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
-              *(f"  {c}" for c in changes), ""]
+              *_study_table(study), "", *_scorecard_lines(changes), ""]
     ok_physics = all(r["ok"] for r in physics)
     lines.append(f"physics {'PASS' if ok_physics else 'FAIL'} · study {'PASS' if study['ok'] else 'FAIL'} · "
                  f"scorecard {'unchanged' if not changes else 'CHANGED (explain each in docs/reproduction.md)'}")
@@ -269,8 +274,7 @@ def _study_from_folders(old0: Path, old1: Path, new: list[Path], json_out: Path 
     changes = None
     if len(new) == 1 and len(changed) == study["cases"]:
         changes = scorecard_changes(*(json.loads((f / "scorecard.json").read_text()) for f in (old0, new[0])))
-        lines += ["scorecard part grades: " + ("unchanged" if not changes else f"{len(changes)} changed"),
-                  *(f"  {c}" for c in changes)]
+        lines += _scorecard_lines(changes)
     else:
         lines.append("scorecard: not compared (the new folders do not hold every case in one sweep)")
     lines.append(f"study {'PASS' if study['ok'] else 'FAIL'}")
